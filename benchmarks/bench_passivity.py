@@ -91,7 +91,7 @@ def run(n: int = 3000) -> dict:
                 err_prox = max(err_prox, abs(obj - ref_obj[k]) / scale)
             else:
                 prox_failures += 1
-    vic = vic_step_times()
+    vic, filter_step = vic_step_times()
     this = seconds_summary(t_this)
     baselines = {"highs": seconds_summary(t_highs)}
     if t_prox:
@@ -107,6 +107,8 @@ def run(n: int = 3000) -> dict:
         "max_rel_objective_error_vs_highs": err_highs,
         "max_rel_objective_error_proxsuite_vs_highs": err_prox if t_prox else None,
         "proxsuite_not_solved": prox_failures if t_prox else None,
+        "filter_step_us": filter_step,
+        "filter_step_note": "PassivityFilter.step (coefficients, LP, state update) inside the VIC replay",
         "vic_step_us": vic,
         "vic_step_note": "task-space H, C, g, J of both robots plus VariableImpedanceTeleop.step, "
                          "replayed over the states of a 2 s ch4-stress run",
@@ -128,7 +130,7 @@ def vic_step_times(duration: float = 2.0) -> dict[str, float]:
                                    VICSettings(passivity=sc.passivity.settings(sc.sim.Ts)))
     leader, follower = omega7_like(), omega3_like()
     ctrl.reset(traj["x_l"][0], traj["x_f"][0])
-    times = []
+    times, filter_times = [], []
     perf = time.perf_counter
     for k in range(len(traj)):
         q_l = inverse_kinematics(leader, traj["x_l"][k] + OFFSET)
@@ -140,4 +142,5 @@ def vic_step_times(duration: float = 2.0) -> dict[str, float]:
         F = task_space_terms(follower, q_f, qd_f, coriolis_matrix=False)
         ctrl.step(VICObservation(L, F, traj["f_e"][k], float(traj["t"][k])))
         times.append(perf() - t0)
-    return seconds_summary(times)
+        filter_times.append(ctrl.diagnostics.filter_time_us * 1e-6)
+    return seconds_summary(times), seconds_summary(filter_times)

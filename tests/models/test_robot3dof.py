@@ -106,8 +106,30 @@ def test_fast_coriolis_vector_and_forward_dynamics(p, rng):
         np.testing.assert_allclose(coriolis_vector(p, q, qd), joint_coriolis(p, q, qd) @ qd, atol=1e-12)
         tau = rng.standard_normal(3)
         qdd = joint_acceleration(p, q, qd, tau)
-        lhs = joint_inertia(p, q) @ qdd + joint_coriolis(p, q, qd) @ qd + joint_gravity(p, q)
+        lhs = (joint_inertia(p, q) @ qdd + joint_coriolis(p, q, qd) @ qd + np.asarray(p.joint_damping) * qd
+               + joint_gravity(p, q))
         np.testing.assert_allclose(lhs, tau, atol=1e-10)
+
+
+@pytest.mark.parametrize("p", ROBOTS, ids=lambda p: p.name)
+def test_joint_damping_dissipates_exactly_its_task_space_power(p, rng):
+    """Unforced, gravity-free motion loses kinetic energy at the rate qd' B qd = xd' D xd."""
+    from dataclasses import replace
+
+    from bilateral.models.robot3dof import joint_acceleration
+
+    assert any(b > 0 for b in p.joint_damping)
+    p0 = replace(p, gravity=0.0)
+    for _ in range(10):
+        q, qd = random_state(rng)
+        T = task_space_terms(p0, q, qd)
+        qdd = joint_acceleration(p0, q, qd, np.zeros(3))
+        # d/dt (1/2 qd' H_q qd) = qd' H_q qdd + 1/2 qd' Hdot qd, with Hdot = C + C'
+        Cq = joint_coriolis(p0, q, qd)
+        dE = qd @ T.H_q @ qdd + 0.5 * qd @ (Cq + Cq.T) @ qd
+        assert dE == pytest.approx(-qd @ (np.asarray(p.joint_damping) * qd), rel=1e-9, abs=1e-14)
+        assert T.xd @ T.D @ T.xd == pytest.approx(qd @ (np.asarray(p.joint_damping) * qd), rel=1e-9)
+        assert np.all(np.linalg.eigvalsh(T.D) > 0)
 
 
 @pytest.mark.parametrize("p", ROBOTS, ids=lambda p: p.name)

@@ -34,6 +34,19 @@ that leader speed [m/s] no damping is injected (``beta_5 = 0``); the slack then
 takes what damping would have dissipated, a small and documented violation at
 low speed where chattering would otherwise occur.
 
+Device damping. A robot's own viscous friction ``D_dev`` (from its model,
+:attr:`~bilateral.models.robot3dof.TaskSpaceTerms.D`) adds ``xd_l' D_dev xd_l`` to the
+leader's dissipation (4.13) when the controller leaves it uncompensated, as the
+force-reflection leader does; ``PassivityInput.D_l_dev`` passes it in (None: not
+counted). This matters in sampled data: the reference update above stores about
+``1/2 Ts K xd^2`` per unit time while moving (the discrete-spring passivity
+condition ``b > K Ts / 2``), which the device's damping may pay instead of ``beta_5``.
+
+Implementation. One compiled kernel (numba) computes the coefficients, solves the
+LP with :func:`~bilateral.control.passivity_lp.lp_core`, checks that the desired
+stiffness and damping are symmetric positive semi-definite, and returns new state
+arrays (the previous ones are never modified, so an output can keep them).
+
 Per-axis gains (section 5.2.4.1, option ``per_axis``): ``beta_2`` becomes one
 gain per task-space axis, each filtering its own diagonal stiffness entry, so a
 stiffness decrease on one axis is no longer held back by an increase on
@@ -46,8 +59,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from bilateral.control.passivity_lp import solve_filter_lp
-from bilateral.errors import InputError
+import numba
+
+from bilateral.control.passivity_lp import lp_core
+from bilateral.errors import InputError, NonFiniteError, NotPSDError
 from bilateral.validation import as_array, check_positive
 
 
@@ -92,11 +107,16 @@ class PassivitySettings:
             check_positive(f"passivity.beta_max[{j}]", b)
             if j < 4 and b * self.Ts > 1.0:
                 raise InputError(f"passivity.beta_max[{j}]", f"beta_max * Ts must be <= 1, got {b * self.Ts:g}")
+        for j in range(4):
+            if self.p[j] > 0:
+                raise InputError(f"passivity.weights[{j}]", "p_1..p_4 must be <= 0 (section 4.2.2.2: "
+                                 "the stiffness and reference gains are maximised)")
         if self.p[4] < 0:
-            raise InputError("passivity.weights[4]", "the damping-injection weight must be >= 0")
+            raise InputError("passivity.weights[4]", "p_5 must be >= 0 (section 4.2.2.2: damping injection "
+                             "is minimised)")
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class PassivityInput:
     """Measurements and desired impedance for one filter step (task space, ``m`` axes).
 
@@ -106,6 +126,8 @@ class PassivityInput:
     f_e : (m,) environment force on the follower [N]
     K_l_d, K_f_d : (m, m) desired stiffness [N/m]
     D_l_d, D_f_d : (m, m) desired damping [N s/m]
+    D_l_dev : (m, m) or None, the leader's own uncompensated damping [N s/m], counted
+        as dissipation (None: not counted)
     """
 
     x_l: np.ndarray
@@ -117,33 +139,245 @@ class PassivityInput:
     K_f_d: np.ndarray
     D_l_d: np.ndarray
     D_f_d: np.ndarray
+    D_l_dev: np.ndarray | None = None
 
 
-@dataclass(frozen=True)
+class _Layout:
+    """Offsets of the packed filter array: the states ``K_l, K_f (m, m), x_l_r, x_f_r, xd_f_r (m,),
+    tank``, then the step's outputs ``D_l (m, m), xdd_f_r (m,), beta, lambda (n,), omega, slack,
+    zeta, error code``."""
+
+    def __init__(self, m: int, n: int) -> None:
+        self.m, self.n = m, n
+        mm = m * m
+        self.K_l = slice(0, mm)
+        self.K_f = slice(mm, 2 * mm)
+        self.x_l_r = slice(2 * mm, 2 * mm + m)
+        self.x_f_r = slice(2 * mm + m, 2 * mm + 2 * m)
+        self.xd_f_r = slice(2 * mm + 2 * m, 2 * mm + 3 * m)
+        self.tank = 2 * mm + 3 * m
+        self.D_l = slice(self.tank + 1, self.tank + 1 + mm)
+        self.xdd_f_r = slice(self.D_l.stop, self.D_l.stop + m)
+        self.beta = slice(self.xdd_f_r.stop, self.xdd_f_r.stop + n)
+        self.lam = slice(self.beta.stop, self.beta.stop + n)
+        self.omega = self.lam.stop
+        self.size = self.omega + 4
+
+
 class PassivityOutput:
     """Filtered impedance and references to apply, and what the filter decided.
 
-    ``beta`` holds ``[beta_1, beta_2 (one or m), beta_3, beta_4, beta_5]``;
-    ``omega`` is the dissipated power (4.32) at the chosen gains, ``slack`` the LP slack.
+    ``K_l, K_f, D_l`` (m, m); ``x_l_r, x_f_r, xd_f_r, xdd_f_r`` (m,); ``beta`` holds
+    ``[beta_1, beta_2 (one or m), beta_3, beta_4, beta_5]`` and ``lam`` their coefficients
+    ``lambda_j`` of (4.33); ``omega`` is the dissipated power (4.32) at the chosen gains,
+    ``zeta`` its uncontrolled part, ``slack`` the LP slack, ``tank`` the tank level [J].
+    The fields are read-only views of one array that the filter never modifies again.
     """
 
-    K_l: np.ndarray
-    K_f: np.ndarray
-    D_l: np.ndarray
-    x_l_r: np.ndarray
-    x_f_r: np.ndarray
-    xd_f_r: np.ndarray
-    xdd_f_r: np.ndarray
-    beta: np.ndarray
-    omega: float
-    slack: float
-    lam: np.ndarray
-    zeta: float
-    tank: float
+    __slots__ = ("_a", "_lay")
+
+    def __init__(self, packed: np.ndarray, layout: _Layout) -> None:
+        self._a, self._lay = packed, layout
+
+    def _mat(self, sl: slice) -> np.ndarray:
+        m = self._lay.m
+        return self._a[sl].reshape(m, m)
+
+    K_l = property(lambda self: self._mat(self._lay.K_l))
+    K_f = property(lambda self: self._mat(self._lay.K_f))
+    D_l = property(lambda self: self._mat(self._lay.D_l))
+    x_l_r = property(lambda self: self._a[self._lay.x_l_r])
+    x_f_r = property(lambda self: self._a[self._lay.x_f_r])
+    xd_f_r = property(lambda self: self._a[self._lay.xd_f_r])
+    xdd_f_r = property(lambda self: self._a[self._lay.xdd_f_r])
+    beta = property(lambda self: self._a[self._lay.beta])
+    lam = property(lambda self: self._a[self._lay.lam])
+    omega = property(lambda self: float(self._a[self._lay.omega]))
+    slack = property(lambda self: float(self._a[self._lay.omega + 1]))
+    zeta = property(lambda self: float(self._a[self._lay.omega + 2]))
+    tank = property(lambda self: float(self._a[self._lay.tank]))
+
+
+_DESIRED = ("K_l_d", "K_f_d", "D_l_d", "D_f_d")
+_FIELDS = ("x_l", "xd_l", "x_f", "xd_f", "f_e") + _DESIRED + ("D_l_dev",)
+_F64 = np.dtype(np.float64)
+
+
+@numba.njit(cache=True, nogil=True)
+def _quad(M: np.ndarray, u: np.ndarray, v: np.ndarray) -> float:
+    """``u' M v`` for small square ``M``."""
+    m = u.shape[0]
+    s = 0.0
+    for i in range(m):
+        r = 0.0
+        for j in range(m):
+            r += M[i, j] * v[j]
+        s += u[i] * r
+    return s
+
+
+@numba.njit(cache=True, nogil=True)
+def _is_psd(M: np.ndarray) -> bool:
+    """Symmetric positive semi-definite, by a pivoted LDL' with a relative tolerance."""
+    m = M.shape[0]
+    scale = 0.0
+    for i in range(m):
+        for j in range(m):
+            scale = max(scale, abs(M[i, j]))
+            if not np.isfinite(M[i, j]):
+                return False
+    tol = 1e-10 * max(scale, 1e-300)
+    for i in range(m):
+        for j in range(i + 1, m):
+            if abs(M[i, j] - M[j, i]) > tol:
+                return False
+    if scale == 0.0:
+        return True
+    A = M.copy()
+    for k in range(m):
+        # the largest remaining diagonal as pivot: a PSD matrix has no negative ones
+        piv, dmax = k, A[k, k]
+        for i in range(k + 1, m):
+            if A[i, i] > dmax:
+                piv, dmax = i, A[i, i]
+        if dmax < -tol:
+            return False
+        if dmax <= tol:
+            # the rest must vanish for a PSD matrix with a zero pivot
+            for i in range(k, m):
+                if A[i, i] < -tol:
+                    return False
+                for j in range(k, m):
+                    if abs(A[i, j]) > tol * 10.0:
+                        return False
+            return True
+        if piv != k:
+            for j in range(m):
+                A[k, j], A[piv, j] = A[piv, j], A[k, j]
+            for i in range(m):
+                A[i, k], A[i, piv] = A[i, piv], A[i, k]
+        for i in range(k + 1, m):
+            f = A[i, k] / A[k, k]
+            for j in range(k + 1, m):
+                A[i, j] -= f * A[k, j]
+    return True
+
+
+@numba.njit(cache=True, nogil=True)
+def _filter_step(x_l, xd_l, x_f, xd_f, f_e, K_l_d, K_f_d, D_l_d, D_f_d, D_dev, prev, cfg):
+    """One filter period from the packed states ``prev`` (see :class:`_Layout`) to a new packed array.
+
+    ``cfg = [Ts, slack_weight, per_axis, enabled, tank_on, tank_max, speed_threshold,
+    beta_max_3, beta_max_4, p (n), beta_max (n)]`` for ``n`` gains. The last entry of the
+    result is an error code: 0 ok, 1..4 that desired matrix is not symmetric PSD, 5 a
+    measurement is not finite.
+    """
+    m = x_l.shape[0]
+    mm = m * m
+    n = (cfg.shape[0] - 9) // 2
+    p, bmax = cfg[9:9 + n], cfg[9 + n:]
+    Ts, p_slack = cfg[0], cfg[1]
+    per_axis, enabled, tank_on = cfg[2] > 0.5, cfg[3] > 0.5, cfg[4] > 0.5
+    tank_max, v_thr = cfg[5], cfg[6]
+    iK_f, ix_l_r, ix_f_r, ixd_r, itank = mm, 2 * mm, 2 * mm + m, 2 * mm + 2 * m, 2 * mm + 3 * m
+    iD_l = itank + 1
+    ixdd, ibeta = iD_l + mm, iD_l + mm + m
+    ilam = ibeta + n
+    iomega = ilam + n
+    out = np.zeros(iomega + 4)
+    K_l = prev[0:mm].reshape(m, m)
+    K_f = prev[iK_f:iK_f + mm].reshape(m, m)
+    x_l_r = prev[ix_l_r:ix_l_r + m]
+    x_f_r = prev[ix_f_r:ix_f_r + m]
+    xd_f_r = prev[ixd_r:ixd_r + m]
+    tank = prev[itank]
+    total = 0.0
+    for i in range(m):
+        total += x_l[i] + xd_l[i] + x_f[i] + xd_f[i] + f_e[i]
+    if not np.isfinite(total):
+        out[-1] = 5.0
+        return out
+    mats = (K_l_d, K_f_d, D_l_d, D_f_d)
+    for k in range(4):
+        if not _is_psd(mats[k]):
+            out[-1] = k + 1.0
+            return out
+    e_l = x_l - x_l_r
+    e_f = x_f - x_f_r
+    ed_f = xd_f - xd_f_r
+    xt_l = x_f - x_l_r
+    xt_f = x_l - x_f_r
+    Kt_l = K_l_d - K_l
+    Kt_f = K_f_d - K_f
+    lam = out[ilam:ilam + n]
+    beta = out[ibeta:ibeta + n]
+    # (4.32)-(4.33), with the discrete corrections of the reference filters
+    lam[0] = -0.5 * _quad(Kt_l, e_l, e_l)
+    if per_axis:
+        for i in range(m):
+            lam[1 + i] = -0.5 * Kt_f[i, i] * e_f[i] * e_f[i]
+    else:
+        lam[1] = -0.5 * _quad(Kt_f, e_f, e_f)
+    lam[n - 3] = _quad(K_l, e_l, xt_l) - 0.5 * Ts * cfg[7] * _quad(K_l, xt_l, xt_l)
+    fe_xt = 0.0
+    v2 = 0.0
+    fe_v = 0.0
+    for i in range(m):
+        fe_xt += xt_f[i] * f_e[i]
+        v2 += xd_l[i] * xd_l[i]
+        fe_v += xd_l[i] * f_e[i]
+    lam[n - 2] = fe_xt - 0.5 * Ts * cfg[8] * _quad(K_f, xt_f, xt_f)
+    lam[n - 1] = v2
+    zeta = _quad(D_l_d, xd_l, xd_l) + _quad(D_f_d, ed_f, ed_f) - fe_v + _quad(D_dev, xd_l, xd_l)
+    slack = 0.0
+    if enabled:
+        a = np.empty(n)
+        for j in range(n):
+            a[j] = lam[j] * bmax[j]
+        no_injection = v_thr > 0.0 and np.sqrt(v2) < v_thr
+        if no_injection:
+            a[n - 1] = 0.0          # no damping injection below the speed threshold
+        budget = tank / Ts if tank_on else 0.0
+        b = np.empty(n)
+        slack = lp_core(a, zeta + budget, p, p_slack, b)
+        for j in range(n):
+            beta[j] = b[j] * bmax[j]
+        if no_injection:
+            beta[n - 1] = 0.0
+    else:                            # unfiltered: stiffness and references jump to their targets
+        for j in range(n - 1):
+            beta[j] = 1.0 / Ts
+    omega = zeta
+    for j in range(n):
+        omega += lam[j] * beta[j]
+    if tank_on:
+        tank = min(tank_max, max(0.0, tank + Ts * omega))
+    b1, b3, b4, b5 = beta[0], beta[n - 3], beta[n - 2], beta[n - 1]
+    for i in range(m):
+        g2 = beta[1 + i] if per_axis else beta[1]
+        for j in range(m):
+            out[i * m + j] = K_l[i, j] + Ts * b1 * Kt_l[i, j]
+            out[iK_f + i * m + j] = K_f[i, j] + Ts * g2 * Kt_f[i, j]
+            out[iD_l + i * m + j] = D_l_d[i, j]
+        out[iD_l + i * m + i] += b5    # (4.27)
+        out[ix_l_r + i] = x_l_r[i] + Ts * b3 * xt_l[i]
+        xd_new = b4 * xt_f[i]
+        out[ixd_r + i] = xd_new
+        out[ixdd + i] = (xd_new - xd_f_r[i]) / Ts
+        out[ix_f_r + i] = x_f_r[i] + Ts * xd_new
+    out[itank] = tank
+    out[iomega] = omega
+    out[iomega + 1] = slack
+    out[iomega + 2] = zeta
+    return out
 
 
 class PassivityFilter:
-    """The passivity filter of section 4.2.2.2 for ``m`` task-space axes."""
+    """The passivity filter of section 4.2.2.2 for ``m`` task-space axes.
+
+    The states ``K_l, K_f, x_l_r, x_f_r, xd_f_r, tank`` are readable and settable
+    attributes; they live in one packed array that each :meth:`step` replaces.
+    """
 
     def __init__(self, settings: PassivitySettings, m: int = 3) -> None:
         self.settings = settings
@@ -154,73 +388,79 @@ class PassivityFilter:
             self._p = np.concatenate([[p[0]], np.full(m, p[1]), p[2:]])
             self._bmax = np.concatenate([[bmax[0]], np.full(m, bmax[1]), bmax[2:]])
         else:
-            self._p, self._bmax = p, bmax
-        self._eye = np.eye(m)
+            self._p, self._bmax = p.copy(), bmax.copy()
+        self._lay = _Layout(m, self._p.size)
+        self._zeros = np.zeros((m, m))
+        self._shapes = ((m,), (m, m))
+        self._cfg = np.concatenate([[settings.Ts, settings.slack_weight, float(settings.per_axis),
+                                     float(settings.enabled), float(settings.tank), settings.tank_max,
+                                     settings.damping_velocity_threshold, bmax[2], bmax[3]],
+                                    self._p, self._bmax])
         self.reset(np.zeros(m), np.zeros(m), np.zeros((m, m)), np.zeros((m, m)))
+        # compile (or load the compiled kernel) now rather than inside the first control period
+        zm, zv = self._zeros, np.zeros(m)
+        _filter_step(zv, zv, zv, zv, zv, zm, zm, zm, zm, zm, self._state, self._cfg)
 
     def reset(self, x_l: np.ndarray, x_f: np.ndarray, K_l: np.ndarray, K_f: np.ndarray) -> None:
         """Start with references at the other robot's position and the given stiffness."""
-        m = self.m
-        self.K_l = as_array("K_l", K_l, (m, m)).copy()
-        self.K_f = as_array("K_f", K_f, (m, m)).copy()
-        self.x_l_r = as_array("x_f", x_f, (m,)).copy()
-        self.x_f_r = as_array("x_l", x_l, (m,)).copy()
-        self.xd_f_r = np.zeros(m)
-        self.tank = self.settings.tank_initial if self.settings.tank else 0.0
+        m, lay = self.m, self._lay
+        a = np.zeros(lay.size)
+        a[lay.K_l] = as_array("K_l", K_l, (m, m)).ravel()
+        a[lay.K_f] = as_array("K_f", K_f, (m, m)).ravel()
+        a[lay.x_l_r] = as_array("x_f", x_f, (m,))
+        a[lay.x_f_r] = as_array("x_l", x_l, (m,))
+        a[lay.tank] = self.settings.tank_initial if self.settings.tank else 0.0
+        self._state = a
+
+    def _set(self, sl, value, shape) -> None:
+        a = self._state.copy()          # outputs already handed out keep their values
+        a[sl] = np.ravel(as_array("state", value, shape))
+        self._state = a
+
+    K_l = property(lambda self: PassivityOutput(self._state, self._lay).K_l,
+                   lambda self, v: self._set(self._lay.K_l, v, (self.m, self.m)))
+    K_f = property(lambda self: PassivityOutput(self._state, self._lay).K_f,
+                   lambda self, v: self._set(self._lay.K_f, v, (self.m, self.m)))
+    x_l_r = property(lambda self: self._state[self._lay.x_l_r],
+                     lambda self, v: self._set(self._lay.x_l_r, v, (self.m,)))
+    x_f_r = property(lambda self: self._state[self._lay.x_f_r],
+                     lambda self, v: self._set(self._lay.x_f_r, v, (self.m,)))
+    xd_f_r = property(lambda self: self._state[self._lay.xd_f_r],
+                      lambda self, v: self._set(self._lay.xd_f_r, v, (self.m,)))
+    tank = property(lambda self: float(self._state[self._lay.tank]),
+                    lambda self, v: self._set(self._lay.tank, v, ()))
+
+    def _checked(self, z: PassivityInput) -> tuple[np.ndarray, ...]:
+        """The inputs as arrays of the right shapes (the compiled kernel does no bounds checks)."""
+        args = (z.x_l, z.xd_l, z.x_f, z.xd_f, z.f_e, z.K_l_d, z.K_f_d, z.D_l_d, z.D_f_d,
+                self._zeros if z.D_l_dev is None else z.D_l_dev)
+        vec, mat = self._shapes
+        for k, v in enumerate(args):
+            if type(v) is not np.ndarray or v.shape != (vec if k < 5 else mat):
+                return tuple(np.ascontiguousarray(as_array(f"observation.{name}", v, vec if k < 5 else mat),
+                                                  dtype=float) for k, (name, v) in enumerate(zip(_FIELDS, args)))
+        return args
+
+    def _run(self, z: PassivityInput) -> np.ndarray:
+        r = _filter_step(*self._checked(z), self._state, self._cfg)
+        code = r[-1]
+        if code == 5.0:
+            for name in _FIELDS[:5]:
+                if not np.all(np.isfinite(getattr(z, name))):
+                    raise NonFiniteError(f"observation.{name}", "contains NaN or infinity")
+        if code:
+            name = _DESIRED[int(code) - 1]
+            raise NotPSDError(f"impedance.{name}", f"desired matrix must be symmetric positive "
+                              f"semi-definite and finite, got {np.asarray(getattr(z, name)).tolist()}")
+        return r
 
     def coefficients(self, z: PassivityInput) -> tuple[np.ndarray, float]:
         """``lambda`` and ``zeta`` of (4.33) (with the discrete corrections of the module docstring)."""
-        s = self.settings
-        e_l = z.x_l - self.x_l_r
-        e_f = z.x_f - self.x_f_r
-        ed_f = z.xd_f - self.xd_f_r
-        Kt_l = z.K_l_d - self.K_l
-        Kt_f = z.K_f_d - self.K_f
-        xt_l = z.x_f - self.x_l_r
-        xt_f = z.x_l - self.x_f_r
-        lam1 = -0.5 * e_l @ Kt_l @ e_l
-        if s.per_axis:
-            lam2 = -0.5 * np.diag(Kt_f) * e_f * e_f
-        else:
-            lam2 = np.array([-0.5 * e_f @ Kt_f @ e_f])
-        lam3 = e_l @ self.K_l @ xt_l - 0.5 * s.Ts * s.beta_max[2] * xt_l @ self.K_l @ xt_l
-        lam4 = xt_f @ z.f_e - 0.5 * s.Ts * s.beta_max[3] * xt_f @ self.K_f @ xt_f
-        lam5 = z.xd_l @ z.xd_l
-        zeta = z.xd_l @ z.D_l_d @ z.xd_l + ed_f @ z.D_f_d @ ed_f - z.xd_l @ z.f_e
-        return np.concatenate([[lam1], lam2, [lam3, lam4, lam5]]), float(zeta)
+        out = PassivityOutput(self._run(z), self._lay)
+        return out.lam, out.zeta
 
     def step(self, z: PassivityInput) -> PassivityOutput:
         """Choose the gains (4.34) and advance the filter states by one period."""
-        s = self.settings
-        Ts = s.Ts
-        lam, zeta = self.coefficients(z)
-        if s.enabled:
-            bmax = self._bmax
-            if s.damping_velocity_threshold > 0.0 and float(np.linalg.norm(z.xd_l)) < s.damping_velocity_threshold:
-                bmax = bmax.copy()
-                bmax[-1] = 0.0
-            budget = self.tank / Ts if s.tank else 0.0
-            sol = solve_filter_lp(lam * bmax, zeta + budget, self._p, s.slack_weight)
-            beta = sol.b * bmax
-            slack = sol.eps
-        else:  # unfiltered: stiffness and references jump to their targets
-            beta = np.concatenate([[1.0 / Ts], np.full(len(lam) - 4, 1.0 / Ts), [1.0 / Ts, 1.0 / Ts, 0.0]])
-            slack = 0.0
-        omega = float(lam @ beta + zeta)
-        if s.tank:
-            self.tank = min(s.tank_max, max(0.0, self.tank + Ts * omega))
-        b1, b2, b3, b4, b5 = beta[0], beta[1:-3], beta[-3], beta[-2], beta[-1]
-        self.K_l = self.K_l + Ts * b1 * (z.K_l_d - self.K_l)
-        if s.per_axis:
-            self.K_f = self.K_f + Ts * np.diag(b2) @ (z.K_f_d - self.K_f)
-        else:
-            self.K_f = self.K_f + Ts * b2[0] * (z.K_f_d - self.K_f)
-        self.x_l_r = self.x_l_r + Ts * b3 * (z.x_f - self.x_l_r)
-        xd_f_r = b4 * (z.x_l - self.x_f_r)
-        xdd_f_r = (xd_f_r - self.xd_f_r) / Ts
-        self.x_f_r = self.x_f_r + Ts * xd_f_r
-        self.xd_f_r = xd_f_r
-        D_l = z.D_l_d + b5 * self._eye
-        # the states are rebound, never modified in place, so the output can share them
-        return PassivityOutput(self.K_l, self.K_f, D_l, self.x_l_r, self.x_f_r,
-                               xd_f_r, xdd_f_r, beta, omega, slack, lam, zeta, self.tank)
+        r = self._run(z)
+        self._state = r
+        return PassivityOutput(r, self._lay)

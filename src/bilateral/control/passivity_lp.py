@@ -26,6 +26,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 
@@ -39,48 +40,60 @@ class FilterLPSolution:
     omega: float
 
 
-def solve_filter_lp(a: np.ndarray, zeta: float, p: np.ndarray, p_slack: float) -> FilterLPSolution:
-    """Exact solution of the scaled problem (4.34); ``a = lambda * beta_max``, shapes ``(m,)``.
+@numba.njit(cache=True, nogil=True)
+def lp_core(a: np.ndarray, zeta: float, p: np.ndarray, p_slack: float, b: np.ndarray) -> float:
+    """Write the optimal scaled gains of (4.34) into ``b`` and return the slack (compiled).
 
-    Written with plain floats: for five variables this is several times faster than
-    vectorised numpy, and it allocates one small array for the result.
+    The one implementation of the closed form: the filter step calls it directly,
+    :func:`solve_filter_lp` wraps it for Python callers.
     """
-    av = a.tolist() if isinstance(a, np.ndarray) else [float(v) for v in a]
-    pv = p.tolist() if isinstance(p, np.ndarray) else [float(v) for v in p]
-    m = len(av)
-    b = [1.0 if pj < 0.0 or (pj == 0.0 and aj > 0.0) else 0.0 for aj, pj in zip(av, pv)]
+    m = a.shape[0]
     omega = zeta
-    for aj, bj in zip(av, b):
-        omega += aj * bj
-    eps = 0.0
-    if omega < 0.0:
-        delta = -omega
-        moves = []  # (cost per unit of power, index) of the moves that raise omega
-        for j in range(m):
-            aj, pj = av[j], pv[j]
-            if (pj < 0.0 and aj < 0.0) or (pj > 0.0 and aj > 0.0):  # lower a 1, raise a 0
-                moves.append((abs(pj) / abs(aj), j))
-        moves.sort()
-        for ratio, j in moves:
-            if ratio >= p_slack or delta <= 0.0:
-                break
-            aj = av[j]
-            take = min(abs(aj), delta)
-            b[j] += take / aj  # lowers b_j when a_j < 0, raises it when a_j > 0
-            delta -= take
-        omega = zeta
-        scale = abs(zeta)
-        for aj, bj in zip(av, b):
-            omega += aj * bj
-            scale += abs(aj)
-        # what is left after every cheaper move goes to the slack, recomputed from the final
-        # gains so that round-off in the running deficit neither creates nor hides a slack
-        if delta > 1e-12 * scale:
-            eps = max(0.0, -omega)
-    objective = p_slack * eps
-    for pj, bj in zip(pv, b):
-        objective += pj * bj
-    return FilterLPSolution(np.array(b), eps, objective, omega)
+    for j in range(m):
+        pj, aj = p[j], a[j]
+        b[j] = 1.0 if (pj < 0.0 or (pj == 0.0 and aj > 0.0)) else 0.0
+        omega += aj * b[j]
+    if omega >= 0.0:
+        return 0.0
+    delta = -omega
+    # the moves that raise omega: lower a gain at 1 with a_j < 0, raise one at 0 with a_j > 0
+    ratio = np.empty(m)
+    n_moves = 0
+    for j in range(m):
+        pj, aj = p[j], a[j]
+        if (pj < 0.0 and aj < 0.0) or (pj > 0.0 and aj > 0.0):
+            ratio[j] = abs(pj) / abs(aj)
+            n_moves += 1
+        else:
+            ratio[j] = np.inf
+    order = np.argsort(ratio)
+    for k in range(n_moves):
+        j = order[k]
+        if ratio[j] >= p_slack or delta <= 0.0:
+            break
+        aj = a[j]
+        take = min(abs(aj), delta)
+        b[j] += take / aj            # lowers b_j when a_j < 0, raises it when a_j > 0
+        delta -= take
+    # what is left after every cheaper move goes to the slack, recomputed from the final
+    # gains so that round-off in the running deficit neither creates nor hides a slack
+    omega = zeta
+    scale = abs(zeta)
+    for j in range(m):
+        omega += a[j] * b[j]
+        scale += abs(a[j])
+    if delta > 1e-12 * scale:
+        return max(0.0, -omega)
+    return 0.0
+
+
+def solve_filter_lp(a: np.ndarray, zeta: float, p: np.ndarray, p_slack: float) -> FilterLPSolution:
+    """Exact solution of the scaled problem (4.34); ``a = lambda * beta_max``, shapes ``(m,)``."""
+    a = np.ascontiguousarray(a, dtype=float)
+    p = np.ascontiguousarray(p, dtype=float)
+    b = np.empty(a.shape[0])
+    eps = lp_core(a, float(zeta), p, float(p_slack), b)
+    return FilterLPSolution(b, eps, float(p @ b + p_slack * eps), float(zeta + a @ b))
 
 
 def solve_filter_lp_highs(a: np.ndarray, zeta: float, p: np.ndarray, p_slack: float) -> FilterLPSolution:

@@ -10,6 +10,11 @@ implemented by the task-space actuator forces (4.5)-(4.8):
     f_l = g_l + f_e - D_l xd_l - K_l (x_l - x_l^r)
     f_f = C_f xd_f + g_f - f_e + H_f (xdd_f^r - M_f^-1 (D_f (xd_f - xd_f^r) + K_f (x_f - x_f^r) - f_e))
 
+When the robot models report their own viscous friction (``TaskSpaceTerms.D``),
+the follower law adds ``D_f,dev xd_f`` so that (4.4) still holds, and the leader,
+which leaves it in place, passes it to the filter as dissipation
+(``count_leader_damping``).
+
 The leader runs in force-reflection mode by default (``K_l^d = D_l^d = 0``). The
 impedance, references and the leader's extra damping come from a
 :class:`~bilateral.control.passivity.PassivityFilter`. The controller needs the
@@ -19,17 +24,15 @@ robot models provide; it never integrates anything itself.
 
 from __future__ import annotations
 
-import math
 import time
 from dataclasses import dataclass
-from typing import Callable
+from typing import Callable, NamedTuple
 
 import numpy as np
 
 from bilateral.control.passivity import PassivityFilter, PassivityInput, PassivityOutput, PassivitySettings
-from bilateral.errors import NonFiniteError
 from bilateral.models.robot3dof import TaskSpaceTerms
-from bilateral.validation import as_array
+from bilateral.validation import as_array, check_positive
 
 ImpedanceProfile = Callable[[np.ndarray, float], tuple[np.ndarray, np.ndarray]]
 """Map from the follower position ``x_f (m,)`` and time ``t`` [s] to the desired ``(K_f^d, D_f^d)``, each ``(m, m)``."""
@@ -38,7 +41,8 @@ ImpedanceProfile = Callable[[np.ndarray, float], tuple[np.ndarray, np.ndarray]]
 @dataclass(frozen=True)
 class VICSettings:
     """Follower inertia ``M_f^d`` [kg], the leader's desired impedance (force reflection: zeros),
-    and the virtual mass-spring smoothing of the injected damping force (section 5.2.4.3).
+    the virtual mass-spring smoothing of the injected damping force (section 5.2.4.3), and
+    whether the leader's own damping (from its model) counts as dissipation.
 
     ``damping_smoothing_hz > 0`` passes the injected force ``beta_5 xd_l`` through a
     critically damped second-order filter of that natural frequency before the
@@ -50,6 +54,13 @@ class VICSettings:
     D_l: float = 0.0
     passivity: PassivitySettings = PassivitySettings()
     damping_smoothing_hz: float = 0.0
+    count_leader_damping: bool = True
+
+    def __post_init__(self) -> None:
+        check_positive("impedance.M_f", self.M_f)
+        check_positive("vic.K_l", self.K_l, allow_zero=True)
+        check_positive("vic.D_l", self.D_l, allow_zero=True)
+        check_positive("passivity.damping_smoothing_hz", self.damping_smoothing_hz, allow_zero=True)
 
 
 @dataclass(frozen=True)
@@ -62,8 +73,7 @@ class VICObservation:
     t: float = 0.0
 
 
-@dataclass(frozen=True)
-class VICCommand:
+class VICCommand(NamedTuple):
     """Task-space forces ``f_l, f_f (m,)`` and joint torques ``tau_l, tau_f (n,)``."""
 
     f_l: np.ndarray
@@ -72,8 +82,7 @@ class VICCommand:
     tau_f: np.ndarray
 
 
-@dataclass(frozen=True)
-class VICDiagnostics:
+class VICDiagnostics(NamedTuple):
     """Per-step record: filter outcome and timing [us]."""
 
     filter: PassivityOutput
@@ -110,14 +119,11 @@ class VariableImpedanceTeleop:
         f_e = np.asarray(obs.f_e, dtype=float)
         if f_e.shape != (self.m,):
             f_e = as_array("observation.f_e", obs.f_e, (self.m,))
-        # one product is not finite if any measured entry is NaN or infinite: then name it
-        if not math.isfinite(L.x @ L.x + L.xd @ L.xd + F.x @ F.x + F.xd @ F.xd + f_e @ f_e):
-            for name, v in (("x_l", L.x), ("xd_l", L.xd), ("x_f", F.x), ("xd_f", F.xd), ("f_e", f_e)):
-                if not np.all(np.isfinite(v)):
-                    raise NonFiniteError(f"observation.{name}", "contains NaN or infinity")
-        eye = self._eye
+        # the filter names any measurement that is NaN or infinite, and any desired matrix
+        # that is not symmetric positive semi-definite
         K_f_d, D_f_d = self.profile(F.x, obs.t)
-        z = PassivityInput(L.x, L.xd, F.x, F.xd, f_e, self._K_l_d, K_f_d, self._D_l_d, D_f_d)
+        z = PassivityInput(L.x, L.xd, F.x, F.xd, f_e, self._K_l_d, K_f_d, self._D_l_d, D_f_d,
+                           L.D if self.settings.count_leader_damping else None)
         t1 = time.perf_counter()
         out = self.filter.step(z)
         t2 = time.perf_counter()
@@ -132,11 +138,13 @@ class VariableImpedanceTeleop:
             self._smooth = np.array([y, yd])
             f_damp = y
         self._f_damp = f_damp
-        f_l = L.g + f_e - (out.D_l - out.beta[-1] * eye) @ L.xd - f_damp - out.K_l @ (L.x - out.x_l_r)
+        f_l = L.g + f_e - self._D_l_d @ L.xd - f_damp - out.K_l @ (L.x - out.x_l_r)
         # (4.7)-(4.8): follower
         M_f = self.settings.M_f
         u_imp = out.xdd_f_r - (D_f_d @ (F.xd - out.xd_f_r) + out.K_f @ (F.x - out.x_f_r) - f_e) / M_f
         f_f = F.Cxd + F.g - f_e + F.H @ u_imp
+        if F.D is not None:   # the follower's own damping is compensated, so that (4.4) holds
+            f_f = f_f + F.D @ F.xd
         cmd = VICCommand(f_l, f_f, L.J.T @ f_l, F.J.T @ f_f)
         self._f_l_felt = f_l - L.g
         t3 = time.perf_counter()

@@ -9,7 +9,7 @@ system (4.9)-(4.10).
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Literal
 
@@ -61,11 +61,13 @@ class EnvSection:
     wall_stiffness: float = 3000.0
     wall_damping: float = 5.0
     depth: float = 0.010
+    friction: float = 0.0
+    friction_velocity: float = 0.005
 
     def build(self) -> FoamMaze:
         check_positive("env.depth", self.depth)
         return FoamMaze(MazeGeometry(depth=self.depth), self.foam_stiffness, self.foam_damping,
-                        self.wall_stiffness, self.wall_damping)
+                        self.wall_stiffness, self.wall_damping, self.friction, self.friction_velocity)
 
     def __post_init__(self) -> None:
         self.build()
@@ -82,6 +84,7 @@ class OperatorSection:
     press_x: float = -0.011
     press_depth: float = 0.003
     dwell_target: float = 0.5
+    corner_cut: float = 0.01
     random_amplitude: tuple[float, float, float] = (0.004, 0.03, 0.03)
     random_f_max: float = 2.0
     random_x: float = -0.0085
@@ -91,6 +94,22 @@ class OperatorSection:
         HandImpedance(self.hand_stiffness, self.hand_damping)
         check_positive("operator.press_depth", self.press_depth, allow_zero=True)
         check_positive("operator.dwell_target", self.dwell_target, allow_zero=True)
+        check_positive("operator.corner_cut", self.corner_cut, allow_zero=True)
+
+
+@dataclass(frozen=True)
+class RobotsSection:
+    """Joint viscous friction [N m s/rad] of the omega.7-like leader and omega.3-like follower."""
+
+    leader_joint_damping: tuple[float, float, float] = omega7_like().joint_damping
+    follower_joint_damping: tuple[float, float, float] = omega3_like().joint_damping
+
+    def build(self):
+        return (replace(omega7_like(), joint_damping=tuple(self.leader_joint_damping)),
+                replace(omega3_like(), joint_damping=tuple(self.follower_joint_damping)))
+
+    def __post_init__(self) -> None:
+        self.build()
 
 
 @dataclass(frozen=True)
@@ -128,6 +147,7 @@ class PassivitySection:
     tank_max: float = 0.01
     damping_velocity_threshold: float = 0.0
     damping_smoothing_hz: float = 0.0
+    device_damping: bool = True
 
     def settings(self, Ts: float, enabled: bool | None = None) -> PassivitySettings:
         return PassivitySettings(self.weights, self.beta_max, self.slack_weight, Ts, self.per_axis,
@@ -145,6 +165,7 @@ class Ch4Scenario(ScenarioBase):
     sim: SimSection = field(default_factory=SimSection)
     env: EnvSection = field(default_factory=EnvSection)
     operator: OperatorSection = field(default_factory=OperatorSection)
+    robots: RobotsSection = field(default_factory=RobotsSection)
     impedance: ImpedanceSection = field(default_factory=ImpedanceSection)
     passivity: PassivitySection = field(default_factory=PassivitySection)
 
@@ -157,10 +178,16 @@ OFFSET = np.array([0.16, 0.0, 0.0])   # robot base placement: the task origin at
 
 
 def maze_path(sc: Ch4Scenario, geometry: MazeGeometry) -> tuple[PathTarget, np.ndarray]:
-    """T1 (left wall of A) -> down the green tunnel -> corner C -> yellow -> corner B -> up blue -> T2."""
+    """T1 (left wall of A) -> down the green tunnel -> corner C -> yellow -> corner B -> up blue -> T2.
+
+    The hand does not follow the channel centre line: like an operator who lets the
+    walls guide the tool, it turns ``corner_cut`` [m] before each corner and heads
+    straight for the next tunnel, so the follower meets the inner corner walls.
+    """
     op = sc.operator
     z = {r.name: r for r in geometry.zones}
     X = op.press_x
+    c = op.corner_cut
     yc = lambda r: 0.5 * (r.y0 + r.y1)
     zc = lambda r: 0.5 * (r.z0 + r.z1)
     A, g, C, y, B, b, D = (z[n] for n in ("A", "green", "corner_C", "yellow", "corner_B", "blue", "D"))
@@ -169,12 +196,14 @@ def maze_path(sc: Ch4Scenario, geometry: MazeGeometry) -> tuple[PathTarget, np.n
         start,
         [X, A.y0 - op.press_depth, zc(A)],       # press on T1
         start,
-        [X, yc(C), zc(C)],
-        [X, yc(B), zc(y)],
-        [X, yc(b), zc(D)],
+        [X, yc(g), zc(C) + c],                   # down green, turning before corner C
+        [X, yc(C) + c, zc(y)],                   # into yellow
+        [X, yc(B) - c, zc(y)],                   # along yellow, turning before corner B
+        [X, yc(b), zc(B) + c],                   # into blue
+        [X, yc(b), zc(D) - c],                   # up blue, heading for T2 before reaching D
         [X, D.y1 + op.press_depth, zc(D)],       # press on T2
     ])
-    dwell = (0.3, op.dwell_target, 0.1, 0.1, 0.1, 0.1, op.dwell_target)
+    dwell = (0.3, op.dwell_target, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0, op.dwell_target)
     return PathTarget(wp, op.speed, dwell), np.array([-geometry.depth + 0.0005, yc(g), zc(A)])
 
 
@@ -202,12 +231,14 @@ def simulate(sc: Ch4Scenario, enabled: bool, name: str, reporter: Reporter) -> C
     else:
         profile = SwitchingImpedance.draw(rng_imp, duration, imp.k_min, imp.k_max, imp.switch_min,
                                           imp.switch_max, imp.damping_ratio, imp.M_f)
-    system = TeleopSystem3DoF(omega7_like(), omega3_like(), maze.force,
+    leader, follower = sc.robots.build()
+    system = TeleopSystem3DoF(leader, follower, maze.force,
                               HandImpedance(sc.operator.hand_stiffness, sc.operator.hand_damping),
                               target, sc.sim.Ts, sc.sim.dt, OFFSET)
     system.reset(x0, x0)
     ctrl = VariableImpedanceTeleop(profile, VICSettings(M_f=imp.M_f, passivity=sc.passivity.settings(sc.sim.Ts, enabled),
-                                                        damping_smoothing_hz=sc.passivity.damping_smoothing_hz))
+                                                        damping_smoothing_hz=sc.passivity.damping_smoothing_hz,
+                                                        count_leader_damping=sc.passivity.device_damping))
     ctrl.reset(x0, x0)
     n = int(round(duration / sc.sim.Ts))
     rec = Recorder(n)
@@ -219,7 +250,7 @@ def simulate(sc: Ch4Scenario, enabled: bool, name: str, reporter: Reporter) -> C
     # with an energy tank the storage is V + T (integral passivity, section 5.2.4.2)
     storage = traj["V"] + traj["tank"]
     margin = traj["E_in"] - (storage - storage[0])
-    zones = np.array([maze.geometry.zone(y, z) or "" for y, z in traj["x_f"][:, 1:]])
+    zones = np.array([maze.geometry.nearest(y, z).name for y, z in traj["x_f"][:, 1:]])
     traj.signals["passivity_margin"] = margin
     traj.signals["zone"] = zones.astype("U16")
     return Ch4Run(traj, margin)

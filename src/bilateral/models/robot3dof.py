@@ -17,6 +17,11 @@ skew-symmetry property (a constant-mass point would make it trivial).
 ``dH_q/dq_k`` are computed by complex-step differentiation, which is exact to
 machine precision (no subtractive cancellation). Gravity acts along ``-z``.
 
+Each joint also has a viscous friction ``b_i`` [N m s/rad], so the joint-space
+equations of motion read ``H_q qdd + C_q qd + B qd + g_q = tau`` with ``B = diag(b)``;
+in task space it is the damping ``D = J^-T B J^-1``, which dissipates
+``xd' D xd = qd' B qd >= 0``.
+
 Task space (appendix A): with ``J = dp/dq`` (3, 3),
 
     H(x) = J^-T H_q J^-1,   C(x, xd) = J^-T (C_q - H_q J^-1 Jd) J^-1,   g(x) = J^-T g_q,
@@ -42,7 +47,8 @@ GRAVITY = 9.81
 
 @dataclass(frozen=True)
 class RobotParams:
-    """Geometry [m], lumped masses [kg] and rotor inertias [kg m^2] of the 3-DoF arm."""
+    """Geometry [m], lumped masses [kg], rotor inertias [kg m^2] and joint viscous friction
+    [N m s/rad] of the 3-DoF arm."""
 
     name: str
     l1: float
@@ -53,25 +59,28 @@ class RobotParams:
     m_handle: float
     rotor_inertia: tuple[float, float, float]
     gravity: float = GRAVITY
+    joint_damping: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         for n in ("l1", "l2", "m1", "m2", "m_handle"):
             check_positive(f"robot.{n}", getattr(self, n))
         for i, v in enumerate(self.rotor_inertia):
             check_positive(f"robot.rotor_inertia[{i}]", v, allow_zero=True)
+        for i, v in enumerate(self.joint_damping):
+            check_positive(f"robot.joint_damping[{i}]", v, allow_zero=True)
         check_positive("robot.gravity", self.gravity, allow_zero=True)
 
 
 def omega7_like() -> RobotParams:
     """Leader like a Force Dimension omega.7: light handle (a few hundred grams reflected)."""
     return RobotParams("omega7-like", l1=0.13, l2=0.13, h=0.0, m1=0.12, m2=0.08, m_handle=0.06,
-                       rotor_inertia=(2.0e-4, 2.0e-4, 1.5e-4))
+                       rotor_inertia=(2.0e-4, 2.0e-4, 1.5e-4), joint_damping=(0.02, 0.02, 0.01))
 
 
 def omega3_like() -> RobotParams:
     """Follower like a Force Dimension omega.3 (slightly heavier than the leader)."""
     return RobotParams("omega3-like", l1=0.14, l2=0.14, h=0.0, m1=0.15, m2=0.10, m_handle=0.08,
-                       rotor_inertia=(2.5e-4, 2.5e-4, 2.0e-4))
+                       rotor_inertia=(2.5e-4, 2.5e-4, 2.0e-4), joint_damping=(0.02, 0.02, 0.01))
 
 
 def _points(p: RobotParams, q: np.ndarray) -> list[np.ndarray]:
@@ -205,6 +214,7 @@ class TaskSpaceTerms:
     C : (3, 3) or None, Coriolis matrix (only when requested; costs three complex steps)
     Cxd : (3,) the Coriolis and centrifugal force ``C(x, xd) xd`` [N]
     g : (3,) gravity force [N]
+    D : (3, 3) task-space image ``J^-T B J^-1`` of the joint viscous friction [N s/m]
     J : (3, 3) handle Jacobian
     H_q, g_q : joint-space inertia and gravity
     """
@@ -218,6 +228,7 @@ class TaskSpaceTerms:
     J: np.ndarray
     H_q: np.ndarray
     g_q: np.ndarray
+    D: np.ndarray | None = None
 
 
 def task_space_terms(p: RobotParams, q: object, qd: object, min_singular: float = 1e-3,
@@ -250,8 +261,9 @@ def task_space_terms(p: RobotParams, q: object, qd: object, min_singular: float 
     if coriolis_matrix:
         Jd = jacobian_derivative(p, q, qd)
         C = Jinv.T @ (joint_coriolis(p, q, qd) - H_q @ Jinv @ Jd) @ Jinv
+    D = (Jinv.T * np.asarray(p.joint_damping)) @ Jinv
     return TaskSpaceTerms(forward_kinematics(p, q), xd, 0.5 * (H + H.T), C, Cxd,
-                          Jinv.T @ g_q, J, H_q, g_q)
+                          Jinv.T @ g_q, J, H_q, g_q, 0.5 * (D + D.T))
 
 
 def inverse_kinematics(p: RobotParams, x: object, elbow_up: bool = True) -> np.ndarray:
@@ -283,10 +295,10 @@ def coriolis_vector(p: RobotParams, q: np.ndarray, qd: np.ndarray) -> np.ndarray
 
 
 def joint_acceleration(p: RobotParams, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
-    """Forward dynamics ``qdd = H_q^-1 (tau - C_q qd - g_q)`` (closed-form kinematics)."""
+    """Forward dynamics ``qdd = H_q^-1 (tau - C_q qd - B qd - g_q)`` (closed-form kinematics)."""
     Js, accs = _kinematics(p, q, qd)
     H_q = (p.m1 * Js[0].T @ Js[0] + p.m2 * Js[1].T @ Js[1] + p.m_handle * Js[2].T @ Js[2]
            + np.diag(p.rotor_inertia))
     g_q = p.gravity * (p.m1 * Js[0][2] + p.m2 * Js[1][2] + p.m_handle * Js[2][2])
     Cq_qd = p.m1 * Js[0].T @ accs[0] + p.m2 * Js[1].T @ accs[1] + p.m_handle * Js[2].T @ accs[2]
-    return np.linalg.solve(H_q, tau - Cq_qd - g_q)
+    return np.linalg.solve(H_q, tau - Cq_qd - np.asarray(p.joint_damping) * qd - g_q)

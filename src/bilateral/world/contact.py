@@ -5,7 +5,9 @@ Frame: ``X`` is normal to the foam surface (the follower presses along ``-X``),
 channels are carved ``depth`` into it. Contact is unilateral Kelvin-Voigt: a
 penetration ``delta > 0`` with rate ``delta_dot`` gives a force
 ``max(0, k delta + b delta_dot)`` along the outward normal; the foam pushes and
-never pulls.
+never pulls. Sliding on the foam adds a regularised Coulomb friction
+``-mu f_n v_t / sqrt(|v_t|^2 + v_s^2)`` against the tangential velocity ``v_t``,
+which only ever removes energy (``f_t . v_t <= 0``).
 """
 
 from __future__ import annotations
@@ -62,10 +64,19 @@ class MazeGeometry:
     depth: float = 0.010
 
     def zone(self, y: float, z: float) -> str | None:
+        """Name of the channel zone containing ``(y, z)``, ``None`` outside the channels."""
         for r in self.zones:
             if r.contains(y, z):
                 return r.name
         return None
+
+    def nearest(self, y: float, z: float) -> Rect:
+        """The zone containing ``(y, z)`` or, outside the channels, the closest one (a tip
+        pressed into a wall still belongs to the channel it came from)."""
+        def dist(r: Rect) -> float:
+            return max(r.y0 - y, 0.0, y - r.y1) + max(r.z0 - z, 0.0, z - r.z1)
+
+        return min(self.zones, key=dist)
 
 
 @dataclass(frozen=True)
@@ -83,53 +94,58 @@ class FoamMaze:
     foam_damping: float = 5.0
     wall_stiffness: float = 3000.0
     wall_damping: float = 5.0
+    friction: float = 0.0
+    friction_velocity: float = 0.005
 
     def __post_init__(self) -> None:
-        for n in ("foam_stiffness", "foam_damping", "wall_stiffness", "wall_damping"):
-            check_positive(f"env.{n}", getattr(self, n), allow_zero=n.endswith("damping"))
+        for n in ("foam_stiffness", "foam_damping", "wall_stiffness", "wall_damping", "friction"):
+            check_positive(f"env.{n}", getattr(self, n), allow_zero=n != "foam_stiffness" and n != "wall_stiffness")
+        check_positive("env.friction_velocity", self.friction_velocity)
 
     def force(self, x: np.ndarray, xd: np.ndarray) -> np.ndarray:
         """Force ``f_e (3,)`` [N] of the foam on the follower tip at ``x`` with velocity ``xd``."""
+        f = self._normal_force(x, xd)
+        if self.friction > 0.0:
+            fn2 = f @ f
+            if fn2 > 0.0:
+                fn = np.sqrt(fn2)
+                n = f / fn
+                vt = xd - (xd @ n) * n
+                f = f - self.friction * fn * vt / np.sqrt(vt @ vt + self.friction_velocity ** 2)
+        return f
+
+    def _normal_force(self, x: np.ndarray, xd: np.ndarray) -> np.ndarray:
         X, Y, Z = x
         f = np.zeros(3)
-        inside = None
-        for r in self.geometry.zones:
-            if r.contains(Y, Z):
-                inside = r
-                break
-        if inside is not None:
-            f[0] = kelvin_voigt(-self.geometry.depth - X, -xd[0], self.foam_stiffness, self.foam_damping)
+        # the solid foam below the channel floor also lies under the walls
+        floor = kelvin_voigt(-self.geometry.depth - X, -xd[0], self.foam_stiffness, self.foam_damping)
+        if X >= 0.0 or self.geometry.zone(Y, Z) is not None:
+            f[0] = floor
             return f
         # outside the channels, below the surface the tip is inside the foam: it is pushed out
         # along the shortest way, up through the surface or sideways back into the nearest channel
-        if X >= 0.0:
-            return f
-        r = self._nearest(Y, Z)
+        r = self.geometry.nearest(Y, Z)
         dy = max(r.y0 - Y, 0.0, Y - r.y1)
         dz = max(r.z0 - Z, 0.0, Z - r.z1)
-        lateral = [(dy, 1), (dz, 2)]
-        d_lat, axis = min((d, a) for d, a in lateral if d > 0.0) if (dy > 0 or dz > 0) else (np.inf, 0)
+        d_lat, axis = min((d, a) for d, a in ((dy, 1), (dz, 2)) if d > 0.0)
         if -X <= d_lat:
             f[0] = kelvin_voigt(-X, -xd[0], self.foam_stiffness, self.foam_damping)
-        else:
-            lo, hi = (r.y0, r.y1) if axis == 1 else (r.z0, r.z1)
-            coord = Y if axis == 1 else Z
-            sgn = 1.0 if coord < lo else -1.0
-            f[axis] = sgn * kelvin_voigt(d_lat, -sgn * xd[axis], self.wall_stiffness, self.wall_damping)
+            return f
+        f[0] = floor
+        lo, hi = (r.y0, r.y1) if axis == 1 else (r.z0, r.z1)
+        coord = Y if axis == 1 else Z
+        sgn = 1.0 if coord < lo else -1.0
+        f[axis] = sgn * kelvin_voigt(d_lat, -sgn * xd[axis], self.wall_stiffness, self.wall_damping)
         return f
-
-    def _nearest(self, y: float, z: float) -> Rect:
-        def dist(r: Rect) -> float:
-            return max(r.y0 - y, 0.0, y - r.y1) + max(r.z0 - z, 0.0, z - r.z1)
-
-        return min(self.geometry.zones, key=dist)
 
 
 @dataclass(frozen=True)
 class ZoneImpedanceMap:
     """Desired follower stiffness per zone and axis (section 4.3.1), damping ratio ``zeta`` with mass ``M_f``.
 
-    ``stiffness`` maps a zone name to ``(K_X, K_Y, K_Z)`` [N/m]; outside every zone ``default`` applies.
+    ``stiffness`` maps a zone name to ``(K_X, K_Y, K_Z)`` [N/m]. A tip pressed into a wall
+    keeps the values of the nearest channel zone; ``default`` applies to zone names
+    missing from the table.
     """
 
     geometry: MazeGeometry = MazeGeometry()
@@ -146,10 +162,12 @@ class ZoneImpedanceMap:
     damping_ratio: float = 0.9
     M_f: float = 0.3
 
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "_table", dict(self.stiffness))
+
     def stiffness_at(self, x: np.ndarray) -> np.ndarray:
-        zone = self.geometry.zone(x[1], x[2])
-        table = dict(self.stiffness)
-        return np.asarray(table.get(zone, self.default), dtype=float)
+        zone = self.geometry.nearest(x[1], x[2]).name
+        return np.asarray(self._table.get(zone, self.default), dtype=float)
 
     def __call__(self, x: np.ndarray, t: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
         k = self.stiffness_at(x)
