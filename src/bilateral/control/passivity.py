@@ -217,23 +217,33 @@ def _quad(M: np.ndarray, u: np.ndarray, v: np.ndarray) -> float:
 
 
 @numba.njit(cache=True, nogil=True)
-def _is_psd(M: np.ndarray) -> bool:
-    """Symmetric positive semi-definite, by a pivoted LDL' with a relative tolerance."""
+def _is_psd(M: np.ndarray, A: np.ndarray) -> bool:
+    """Symmetric positive semi-definite (and finite), by a pivoted LDL' with a relative
+    tolerance; ``A`` is (m, m) scratch space. Diagonal matrices take a shortcut."""
     m = M.shape[0]
     scale = 0.0
+    diagonal = True
     for i in range(m):
         for j in range(m):
-            scale = max(scale, abs(M[i, j]))
-            if not np.isfinite(M[i, j]):
+            v = M[i, j]
+            if not np.isfinite(v):
                 return False
-    tol = 1e-10 * max(scale, 1e-300)
+            scale = max(scale, abs(v))
+            if i != j and v != 0.0:
+                diagonal = False
+    if diagonal:
+        for i in range(m):
+            if M[i, i] < 0.0:
+                return False
+        return True
+    tol = 1e-10 * scale
     for i in range(m):
         for j in range(i + 1, m):
             if abs(M[i, j] - M[j, i]) > tol:
                 return False
-    if scale == 0.0:
-        return True
-    A = M.copy()
+    for i in range(m):
+        for j in range(m):
+            A[i, j] = M[i, j]
     for k in range(m):
         # the largest remaining diagonal as pivot: a PSD matrix has no negative ones
         piv, dmax = k, A[k, k]
@@ -243,12 +253,10 @@ def _is_psd(M: np.ndarray) -> bool:
         if dmax < -tol:
             return False
         if dmax <= tol:
-            # the rest must vanish for a PSD matrix with a zero pivot
+            # with a zero pivot, what remains must vanish for a PSD matrix
             for i in range(k, m):
-                if A[i, i] < -tol:
-                    return False
                 for j in range(k, m):
-                    if abs(A[i, j]) > tol * 10.0:
+                    if abs(A[i, j]) > 10.0 * tol:
                         return False
             return True
         if piv != k:
@@ -264,18 +272,19 @@ def _is_psd(M: np.ndarray) -> bool:
 
 
 @numba.njit(cache=True, nogil=True)
-def _filter_step(x_l, xd_l, x_f, xd_f, f_e, K_l_d, K_f_d, D_l_d, D_f_d, D_dev, prev, cfg):
+def _filter_step(x_l, xd_l, x_f, xd_f, f_e, K_l_d, K_f_d, D_l_d, D_f_d, D_dev, prev, cfg, work):
     """One filter period from the packed states ``prev`` (see :class:`_Layout`) to a new packed array.
 
     ``cfg = [Ts, slack_weight, per_axis, enabled, tank_on, tank_max, speed_threshold,
-    beta_max_3, beta_max_4, p (n), beta_max (n)]`` for ``n`` gains. The last entry of the
+    beta_max_3, beta_max_4, m, p (n), beta_max (n)]`` for ``m`` axes and ``n`` gains;
+    ``work`` is scratch space of at least ``5 m + 3 n + m^2`` entries. The last entry of the
     result is an error code: 0 ok, 1..4 that desired matrix is not symmetric PSD, 5 a
-    measurement is not finite.
+    measurement is not finite, 6 + k input ``k`` has the wrong shape.
     """
-    m = x_l.shape[0]
+    m = int(cfg[9])
     mm = m * m
-    n = (cfg.shape[0] - 9) // 2
-    p, bmax = cfg[9:9 + n], cfg[9 + n:]
+    n = (cfg.shape[0] - 10) // 2
+    p, bmax = cfg[10:10 + n], cfg[10 + n:]
     Ts, p_slack = cfg[0], cfg[1]
     per_axis, enabled, tank_on = cfg[2] > 0.5, cfg[3] > 0.5, cfg[4] > 0.5
     tank_max, v_thr = cfg[5], cfg[6]
@@ -285,6 +294,16 @@ def _filter_step(x_l, xd_l, x_f, xd_f, f_e, K_l_d, K_f_d, D_l_d, D_f_d, D_dev, p
     ilam = ibeta + n
     iomega = ilam + n
     out = np.zeros(iomega + 4)
+    vecs = (x_l, xd_l, x_f, xd_f, f_e)
+    for k in range(5):
+        if vecs[k].shape[0] != m:
+            out[-1] = 6.0 + k
+            return out
+    mats_all = (K_l_d, K_f_d, D_l_d, D_f_d, D_dev)
+    for k in range(5):
+        if mats_all[k].shape[0] != m or mats_all[k].shape[1] != m:
+            out[-1] = 11.0 + k
+            return out
     K_l = prev[0:mm].reshape(m, m)
     K_f = prev[iK_f:iK_f + mm].reshape(m, m)
     x_l_r = prev[ix_l_r:ix_l_r + m]
@@ -298,26 +317,28 @@ def _filter_step(x_l, xd_l, x_f, xd_f, f_e, K_l_d, K_f_d, D_l_d, D_f_d, D_dev, p
         out[-1] = 5.0
         return out
     mats = (K_l_d, K_f_d, D_l_d, D_f_d)
+    scratch = work[5 * m + 2 * n:5 * m + 2 * n + mm].reshape(m, m)
     for k in range(4):
-        if not _is_psd(mats[k]):
+        if not _is_psd(mats[k], scratch):
             out[-1] = k + 1.0
             return out
-    e_l = x_l - x_l_r
-    e_f = x_f - x_f_r
-    ed_f = xd_f - xd_f_r
-    xt_l = x_f - x_l_r
-    xt_f = x_l - x_f_r
-    Kt_l = K_l_d - K_l
-    Kt_f = K_f_d - K_f
+    e_l, e_f, ed_f, xt_l, xt_f = (work[0:m], work[m:2 * m], work[2 * m:3 * m], work[3 * m:4 * m],
+                                  work[4 * m:5 * m])
+    for i in range(m):
+        e_l[i] = x_l[i] - x_l_r[i]
+        e_f[i] = x_f[i] - x_f_r[i]
+        ed_f[i] = xd_f[i] - xd_f_r[i]
+        xt_l[i] = x_f[i] - x_l_r[i]
+        xt_f[i] = x_l[i] - x_f_r[i]
     lam = out[ilam:ilam + n]
     beta = out[ibeta:ibeta + n]
     # (4.32)-(4.33), with the discrete corrections of the reference filters
-    lam[0] = -0.5 * _quad(Kt_l, e_l, e_l)
+    lam[0] = -0.5 * (_quad(K_l_d, e_l, e_l) - _quad(K_l, e_l, e_l))
     if per_axis:
         for i in range(m):
-            lam[1 + i] = -0.5 * Kt_f[i, i] * e_f[i] * e_f[i]
+            lam[1 + i] = -0.5 * (K_f_d[i, i] - K_f[i, i]) * e_f[i] * e_f[i]
     else:
-        lam[1] = -0.5 * _quad(Kt_f, e_f, e_f)
+        lam[1] = -0.5 * (_quad(K_f_d, e_f, e_f) - _quad(K_f, e_f, e_f))
     lam[n - 3] = _quad(K_l, e_l, xt_l) - 0.5 * Ts * cfg[7] * _quad(K_l, xt_l, xt_l)
     fe_xt = 0.0
     v2 = 0.0
@@ -331,15 +352,14 @@ def _filter_step(x_l, xd_l, x_f, xd_f, f_e, K_l_d, K_f_d, D_l_d, D_f_d, D_dev, p
     zeta = _quad(D_l_d, xd_l, xd_l) + _quad(D_f_d, ed_f, ed_f) - fe_v + _quad(D_dev, xd_l, xd_l)
     slack = 0.0
     if enabled:
-        a = np.empty(n)
+        a, b = work[5 * m:5 * m + n], work[5 * m + n:5 * m + 2 * n]
         for j in range(n):
             a[j] = lam[j] * bmax[j]
         no_injection = v_thr > 0.0 and np.sqrt(v2) < v_thr
         if no_injection:
             a[n - 1] = 0.0          # no damping injection below the speed threshold
         budget = tank / Ts if tank_on else 0.0
-        b = np.empty(n)
-        slack = lp_core(a, zeta + budget, p, p_slack, b)
+        slack = lp_core(a, zeta + budget, p, p_slack, b, work[5 * m + 2 * n + mm:5 * m + 3 * n + mm])
         for j in range(n):
             beta[j] = b[j] * bmax[j]
         if no_injection:
@@ -356,8 +376,8 @@ def _filter_step(x_l, xd_l, x_f, xd_f, f_e, K_l_d, K_f_d, D_l_d, D_f_d, D_dev, p
     for i in range(m):
         g2 = beta[1 + i] if per_axis else beta[1]
         for j in range(m):
-            out[i * m + j] = K_l[i, j] + Ts * b1 * Kt_l[i, j]
-            out[iK_f + i * m + j] = K_f[i, j] + Ts * g2 * Kt_f[i, j]
+            out[i * m + j] = K_l[i, j] + Ts * b1 * (K_l_d[i, j] - K_l[i, j])
+            out[iK_f + i * m + j] = K_f[i, j] + Ts * g2 * (K_f_d[i, j] - K_f[i, j])
             out[iD_l + i * m + j] = D_l_d[i, j]
         out[iD_l + i * m + i] += b5    # (4.27)
         out[ix_l_r + i] = x_l_r[i] + Ts * b3 * xt_l[i]
@@ -394,12 +414,13 @@ class PassivityFilter:
         self._shapes = ((m,), (m, m))
         self._cfg = np.concatenate([[settings.Ts, settings.slack_weight, float(settings.per_axis),
                                      float(settings.enabled), float(settings.tank), settings.tank_max,
-                                     settings.damping_velocity_threshold, bmax[2], bmax[3]],
+                                     settings.damping_velocity_threshold, bmax[2], bmax[3], m],
                                     self._p, self._bmax])
+        self._work = np.empty(5 * m + 3 * self._p.size + m * m)
         self.reset(np.zeros(m), np.zeros(m), np.zeros((m, m)), np.zeros((m, m)))
         # compile (or load the compiled kernel) now rather than inside the first control period
         zm, zv = self._zeros, np.zeros(m)
-        _filter_step(zv, zv, zv, zv, zv, zm, zm, zm, zm, zm, self._state, self._cfg)
+        _filter_step(zv, zv, zv, zv, zv, zm, zm, zm, zm, zm, self._state, self._cfg, self._work)
 
     def reset(self, x_l: np.ndarray, x_f: np.ndarray, K_l: np.ndarray, K_f: np.ndarray) -> None:
         """Start with references at the other robot's position and the given stiffness."""
@@ -430,20 +451,30 @@ class PassivityFilter:
     tank = property(lambda self: float(self._state[self._lay.tank]),
                     lambda self, v: self._set(self._lay.tank, v, ()))
 
-    def _checked(self, z: PassivityInput) -> tuple[np.ndarray, ...]:
-        """The inputs as arrays of the right shapes (the compiled kernel does no bounds checks)."""
-        args = (z.x_l, z.xd_l, z.x_f, z.xd_f, z.f_e, z.K_l_d, z.K_f_d, z.D_l_d, z.D_f_d,
+    def _args(self, z: PassivityInput) -> tuple:
+        return (z.x_l, z.xd_l, z.x_f, z.xd_f, z.f_e, z.K_l_d, z.K_f_d, z.D_l_d, z.D_f_d,
                 self._zeros if z.D_l_dev is None else z.D_l_dev)
+
+    def _checked(self, z: PassivityInput) -> tuple[np.ndarray, ...]:
+        """The inputs as float arrays of the right shapes, or the error that names the field."""
         vec, mat = self._shapes
-        for k, v in enumerate(args):
-            if type(v) is not np.ndarray or v.shape != (vec if k < 5 else mat):
-                return tuple(np.ascontiguousarray(as_array(f"observation.{name}", v, vec if k < 5 else mat),
-                                                  dtype=float) for k, (name, v) in enumerate(zip(_FIELDS, args)))
-        return args
+        return tuple(np.ascontiguousarray(as_array(f"observation.{name}", v, vec if k < 5 else mat), dtype=float)
+                     for k, (name, v) in enumerate(zip(_FIELDS, self._args(z))))
 
     def _run(self, z: PassivityInput) -> np.ndarray:
-        r = _filter_step(*self._checked(z), self._state, self._cfg)
+        args = self._args(z)
+        for v in args:   # numpy arrays go straight to the kernel, which checks their shapes
+            if type(v) is not np.ndarray:
+                args = self._checked(z)
+                break
+        try:
+            r = _filter_step(*args, self._state, self._cfg, self._work)
+        except numba.core.errors.TypingError:   # e.g. a matrix where a vector belongs
+            self._checked(z)
+            raise
         code = r[-1]
+        if code >= 6.0:
+            self._checked(z)      # raises the shape error with the field's name
         if code == 5.0:
             for name in _FIELDS[:5]:
                 if not np.all(np.isfinite(getattr(z, name))):

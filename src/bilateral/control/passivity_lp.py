@@ -41,8 +41,10 @@ class FilterLPSolution:
 
 
 @numba.njit(cache=True, nogil=True)
-def lp_core(a: np.ndarray, zeta: float, p: np.ndarray, p_slack: float, b: np.ndarray) -> float:
-    """Write the optimal scaled gains of (4.34) into ``b`` and return the slack (compiled).
+def lp_core(a: np.ndarray, zeta: float, p: np.ndarray, p_slack: float, b: np.ndarray,
+            ratio: np.ndarray) -> float:
+    """Write the optimal scaled gains of (4.34) into ``b`` and return the slack (compiled);
+    ``ratio`` is scratch space of the same size.
 
     The one implementation of the closed form: the filter step calls it directly,
     :func:`solve_filter_lp` wraps it for Python callers.
@@ -57,7 +59,6 @@ def lp_core(a: np.ndarray, zeta: float, p: np.ndarray, p_slack: float, b: np.nda
         return 0.0
     delta = -omega
     # the moves that raise omega: lower a gain at 1 with a_j < 0, raise one at 0 with a_j > 0
-    ratio = np.empty(m)
     n_moves = 0
     for j in range(m):
         pj, aj = p[j], a[j]
@@ -66,11 +67,14 @@ def lp_core(a: np.ndarray, zeta: float, p: np.ndarray, p_slack: float, b: np.nda
             n_moves += 1
         else:
             ratio[j] = np.inf
-    order = np.argsort(ratio)
-    for k in range(n_moves):
-        j = order[k]
+    for _ in range(n_moves):
+        j = 0                        # the cheapest move left (a handful of gains: select, no sort)
+        for i in range(1, m):
+            if ratio[i] < ratio[j]:
+                j = i
         if ratio[j] >= p_slack or delta <= 0.0:
             break
+        ratio[j] = np.inf
         aj = a[j]
         take = min(abs(aj), delta)
         b[j] += take / aj            # lowers b_j when a_j < 0, raises it when a_j > 0
@@ -92,7 +96,7 @@ def solve_filter_lp(a: np.ndarray, zeta: float, p: np.ndarray, p_slack: float) -
     a = np.ascontiguousarray(a, dtype=float)
     p = np.ascontiguousarray(p, dtype=float)
     b = np.empty(a.shape[0])
-    eps = lp_core(a, float(zeta), p, float(p_slack), b)
+    eps = lp_core(a, float(zeta), p, float(p_slack), b, np.empty(a.shape[0]))
     return FilterLPSolution(b, eps, float(p @ b + p_slack * eps), float(zeta + a @ b))
 
 

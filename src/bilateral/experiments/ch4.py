@@ -84,7 +84,8 @@ class OperatorSection:
     press_x: float = -0.011
     press_depth: float = 0.003
     dwell_target: float = 0.5
-    corner_cut: float = 0.01
+    corner_cut: float = 0.03
+    wall_bias: float = 0.005
     random_amplitude: tuple[float, float, float] = (0.004, 0.03, 0.03)
     random_f_max: float = 2.0
     random_x: float = -0.0085
@@ -95,6 +96,7 @@ class OperatorSection:
         check_positive("operator.press_depth", self.press_depth, allow_zero=True)
         check_positive("operator.dwell_target", self.dwell_target, allow_zero=True)
         check_positive("operator.corner_cut", self.corner_cut, allow_zero=True)
+        check_positive("operator.wall_bias", self.wall_bias, allow_zero=True)
 
 
 @dataclass(frozen=True)
@@ -182,7 +184,9 @@ def maze_path(sc: Ch4Scenario, geometry: MazeGeometry) -> tuple[PathTarget, np.n
 
     The hand does not follow the channel centre line: like an operator who lets the
     walls guide the tool, it turns ``corner_cut`` [m] before each corner and heads
-    straight for the next tunnel, so the follower meets the inner corner walls.
+    straight for the next tunnel, so the follower meets the inner corner walls; in the
+    blue tunnel it heads for T2 early and keeps the tip ``wall_bias`` [m] pressed into
+    the wall on that side.
     """
     op = sc.operator
     z = {r.name: r for r in geometry.zones}
@@ -199,8 +203,8 @@ def maze_path(sc: Ch4Scenario, geometry: MazeGeometry) -> tuple[PathTarget, np.n
         [X, yc(g), zc(C) + c],                   # down green, turning before corner C
         [X, yc(C) + c, zc(y)],                   # into yellow
         [X, yc(B) - c, zc(y)],                   # along yellow, turning before corner B
-        [X, yc(b), zc(B) + c],                   # into blue
-        [X, yc(b), zc(D) - c],                   # up blue, heading for T2 before reaching D
+        [X, b.y1 + op.wall_bias, zc(B) + c],     # into blue, towards the wall on the T2 side
+        [X, b.y1 + op.wall_bias, D.z0],          # up blue, sliding along that wall
         [X, D.y1 + op.press_depth, zc(D)],       # press on T2
     ])
     dwell = (0.3, op.dwell_target, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0, op.dwell_target)

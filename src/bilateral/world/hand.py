@@ -35,48 +35,78 @@ class HandImpedance:
 
 @dataclass(frozen=True)
 class PathTarget:
-    """Piecewise-linear path through ``waypoints (k, 3)`` at ``speed`` [m/s], pausing ``dwell[i]`` s at each.
+    """Polyline through ``waypoints (k, 3)`` at ``speed`` [m/s], pausing ``dwell[i]`` s at waypoint ``i``.
 
-    Between waypoints the target moves with a smooth (cosine) speed profile; after
-    the last waypoint it stays there.
+    The hand stops only where it dwells (the first and last waypoints, and any with
+    ``dwell > 0``); it passes through the others at full speed, as an operator does
+    at a corner. Each stroke between two stops starts and ends with a cosine speed
+    ramp of ``ramp`` s (shortened on short strokes), so the velocity is continuous in
+    time and only changes direction at the corners. After the last waypoint the
+    target stays there.
     """
 
     waypoints: np.ndarray
     speed: float
     dwell: tuple[float, ...]
+    ramp: float = 0.3
 
     def __post_init__(self) -> None:
         w = as_array("operator.waypoints", self.waypoints)
         if w.ndim != 2 or w.shape[1] != 3 or len(w) < 2:
             raise InputError("operator.waypoints", f"needs shape (k >= 2, 3), got {w.shape}")
         check_positive("operator.speed", self.speed)
+        check_positive("operator.ramp", self.ramp, allow_zero=True)
         if len(self.dwell) != len(w):
             raise InputError("operator.dwell", "needs one dwell time per waypoint")
+        for i, d in enumerate(self.dwell):
+            check_positive(f"operator.dwell[{i}]", d, allow_zero=True)
         object.__setattr__(self, "waypoints", w)
-        seg = np.linalg.norm(np.diff(w, axis=0), axis=1)
-        times = [0.0]
-        for i, L in enumerate(seg):
-            times.append(times[-1] + self.dwell[i])       # pause at waypoint i
-            times.append(times[-1] + L / self.speed)      # travel to i + 1
-        object.__setattr__(self, "_times", np.array(times))
+        stops = [0] + [i for i in range(1, len(w) - 1) if self.dwell[i] > 0] + [len(w) - 1]
+        strokes = []          # (t_start, t_end, ramp, cumulative lengths, points)
+        t = self.dwell[0]
+        for a, b in zip(stops[:-1], stops[1:]):
+            pts = w[a:b + 1]
+            cum = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(pts, axis=0), axis=1))])
+            L = float(cum[-1])
+            Tr = min(self.ramp, L / self.speed)
+            T = L / self.speed + Tr
+            strokes.append((t, t + T, Tr, cum, pts))
+            t += T + self.dwell[b]
+        object.__setattr__(self, "_strokes", strokes)
+        object.__setattr__(self, "_duration", t)
 
     @property
     def duration(self) -> float:
-        return float(self._times[-1] + self.dwell[-1])
+        return float(self._duration)
+
+    def _arc(self, tau: float, T: float, Tr: float, L: float) -> tuple[float, float]:
+        """Arc length and speed at ``tau`` s into a stroke of length ``L`` lasting ``T``."""
+        v = self.speed
+
+        def ramp(u: float) -> tuple[float, float]:
+            if Tr <= 0.0:
+                return 0.0, v
+            return v * (0.5 * u - Tr / (2 * np.pi) * np.sin(np.pi * u / Tr)), v * (0.5 - 0.5 * np.cos(np.pi * u / Tr))
+
+        if tau < Tr:
+            return ramp(tau)
+        if tau > T - Tr:
+            s, sd = ramp(T - tau)
+            return L - s, sd
+        return 0.5 * v * Tr + v * (tau - Tr), v
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
-        w, times = self.waypoints, self._times
-        for i in range(len(w) - 1):
-            t_leave, t_arrive = times[2 * i + 1], times[2 * i + 2]
-            if t < t_leave:
-                return w[i].copy(), np.zeros(3)
-            if t < t_arrive:
-                T = t_arrive - t_leave
-                s = (t - t_leave) / T
-                blend = 0.5 - 0.5 * np.cos(np.pi * s)
-                dblend = 0.5 * np.pi * np.sin(np.pi * s) / T
-                return w[i] + blend * (w[i + 1] - w[i]), dblend * (w[i + 1] - w[i])
-        return w[-1].copy(), np.zeros(3)
+        for t0, t1, Tr, cum, pts in self._strokes:
+            if t < t0:
+                return pts[0].copy(), np.zeros(3)
+            if t < t1:
+                s, sd = self._arc(t - t0, t1 - t0, Tr, float(cum[-1]))
+                i = min(int(np.searchsorted(cum, s, side="right")) - 1, len(pts) - 2)
+                seg = pts[i + 1] - pts[i]
+                length = cum[i + 1] - cum[i]
+                u = seg / length if length > 0 else np.zeros(3)
+                return pts[i] + (s - cum[i]) * u, sd * u
+        return self.waypoints[-1].copy(), np.zeros(3)
 
 
 @dataclass(frozen=True)
