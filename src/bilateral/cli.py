@@ -69,8 +69,10 @@ class RichReporter:
             return
         from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+        # redrawn only when advanced: a refresh thread would disturb the step timings
         self._progress = Progress(TextColumn("{task.description}"), BarColumn(), MofNCompleteColumn(),
-                                  TimeElapsedColumn(), console=self.console, transient=False)
+                                  TimeElapsedColumn(), console=self.console, transient=False,
+                                  auto_refresh=False)
         self._progress.start()
         self._task = self._progress.add_task(description, total=total)
 
@@ -81,6 +83,7 @@ class RichReporter:
             sim = f", {info['simulated_time_s']:.1f} s simulated" if "simulated_time_s" in info else ""
             self._progress.console.print(f"  {description}: metric {info['metric']:.4g}{sim}")
         self._progress.update(self._task, advance=1, description=description or "")
+        self._progress.refresh()
 
     def finish(self) -> None:
         if self._progress is not None:

@@ -88,3 +88,103 @@ def test_no_damping_injection_below_the_velocity_threshold(rng):
         out = f.step(random_input(rng))
         assert out.beta[-1] == 0.0
         assert out.omega + out.slack >= -1e-9
+
+
+def test_psd_check_agrees_with_eigenvalues(rng):
+    from bilateral.control.passivity import _is_psd
+
+    scratch = np.empty((3, 3))
+    for _ in range(3000):
+        A = rng.standard_normal((3, 3))
+        kind = rng.integers(4)
+        if kind == 0:
+            M = A @ A.T                              # PSD, generically definite
+        elif kind == 1:
+            v = rng.standard_normal((3, rng.integers(1, 3)))
+            M = v @ v.T                              # PSD and singular
+        elif kind == 2:
+            M = 0.5 * (A + A.T)                      # symmetric, often indefinite
+        else:
+            M = np.diag(rng.uniform(-1, 1, 3))       # diagonal shortcut
+        M *= 10.0 ** rng.uniform(-3, 3)
+        lam_min = np.linalg.eigvalsh(M)[0]
+        scale = np.abs(M).max()
+        if abs(lam_min) <= 1e-8 * scale:
+            continue                                 # too close to call in floating point
+        assert _is_psd(M, scratch) == (lam_min > 0)
+    assert not _is_psd(np.array([[1.0, 2.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]]), scratch)  # not symmetric
+
+
+def base_input(**changes):
+    fields = dict(x_l=np.zeros(3), xd_l=np.zeros(3), x_f=np.zeros(3), xd_f=np.zeros(3), f_e=np.zeros(3),
+                  K_l_d=np.zeros((3, 3)), K_f_d=np.eye(3) * 300, D_l_d=np.zeros((3, 3)), D_f_d=np.eye(3) * 10)
+    fields.update(changes)
+    return PassivityInput(**fields)
+
+
+@pytest.mark.parametrize("field, value", [
+    ("K_f_d", np.diag([300.0, -1.0, 300.0])),
+    ("K_l_d", np.array([[1.0, 2.0, 0.0], [2.0, 1.0, 0.0], [0.0, 0.0, 1.0]])),   # symmetric, indefinite
+    ("D_f_d", np.array([[1.0, 0.5, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])),   # not symmetric
+    ("D_l_d", np.diag([0.0, np.nan, 0.0])),
+])
+def test_non_psd_desired_impedance_is_refused_by_name(field, value):
+    from bilateral.errors import NotPSDError
+
+    f = PassivityFilter(PassivitySettings(), 3)
+    with pytest.raises(NotPSDError) as info:
+        f.step(base_input(**{field: value}))
+    assert info.value.field == f"impedance.{field}"
+
+
+@pytest.mark.parametrize("field", ["x_l", "xd_l", "x_f", "xd_f", "f_e"])
+def test_nan_in_a_measurement_is_refused_by_name(field):
+    from bilateral.errors import NonFiniteError
+
+    f = PassivityFilter(PassivitySettings(), 3)
+    with pytest.raises(NonFiniteError) as info:
+        f.step(base_input(**{field: np.array([0.0, np.nan, 0.0])}))
+    assert info.value.field == f"observation.{field}"
+
+
+@pytest.mark.parametrize("field, value", [("x_l", np.zeros(2)), ("K_f_d", np.eye(2)), ("xd_f", np.zeros((3, 3))),
+                                          ("f_e", [0.0, 0.0])])
+def test_wrong_shapes_are_refused_by_name(field, value):
+    from bilateral.errors import ShapeError
+
+    f = PassivityFilter(PassivitySettings(), 3)
+    with pytest.raises(ShapeError) as info:
+        f.step(base_input(**{field: value}))
+    assert info.value.field == f"observation.{field}"
+
+
+def test_lists_are_accepted_like_arrays():
+    f, g = PassivityFilter(PassivitySettings(), 3), PassivityFilter(PassivitySettings(), 3)
+    a = f.step(base_input(x_l=np.array([0.0, 0.01, 0.0])))
+    b = g.step(base_input(x_l=[0.0, 0.01, 0.0]))
+    np.testing.assert_array_equal(a.x_f_r, b.x_f_r)
+
+
+@pytest.mark.parametrize("kwargs, field", [
+    ({"beta_max": (316.0, -1.0, 75.0, 75.0, 100.0)}, "passivity.beta_max[1]"),
+    ({"beta_max": (316.0, 316.0, 75.0, 75.0, -5.0)}, "passivity.beta_max[4]"),
+    ({"p": (-10.0, 10.0, -10.0, -10.0, 100.0)}, "passivity.weights[1]"),   # would minimise beta_2
+    ({"p": (-10.0, -10.0, -10.0, -10.0, -100.0)}, "passivity.weights[4]"),  # would maximise damping
+    ({"slack_weight": 0.0}, "passivity.slack_weight"),
+])
+def test_bad_filter_settings_name_the_field(kwargs, field):
+    with pytest.raises(InputError) as info:
+        PassivitySettings(**kwargs)
+    assert info.value.field == field
+
+
+def test_outputs_are_not_changed_by_later_steps(rng):
+    f = PassivityFilter(PassivitySettings(), 3)
+    f.reset(np.zeros(3), np.zeros(3), np.zeros((3, 3)), np.eye(3) * 300)
+    first = f.step(random_input(rng))
+    kept = (first.K_f.copy(), first.x_f_r.copy(), first.beta.copy())
+    for _ in range(5):
+        f.step(random_input(rng))
+    np.testing.assert_array_equal(first.K_f, kept[0])
+    np.testing.assert_array_equal(first.x_f_r, kept[1])
+    np.testing.assert_array_equal(first.beta, kept[2])

@@ -206,8 +206,9 @@ def maze_path(sc: Ch4Scenario, geometry: MazeGeometry) -> tuple[PathTarget, np.n
         [X, b.y1 + op.wall_bias, zc(B) + c],     # into blue, towards the wall on the T2 side
         [X, b.y1 + op.wall_bias, D.z0],          # up blue, sliding along that wall
         [X, D.y1 + op.press_depth, zc(D)],       # press on T2
+        [X, yc(b), zc(D)],                       # and let go
     ])
-    dwell = (0.3, op.dwell_target, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0, op.dwell_target)
+    dwell = (0.3, op.dwell_target, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0, op.dwell_target, op.dwell_target)
     return PathTarget(wp, op.speed, dwell), np.array([-geometry.depth + 0.0005, yc(g), zc(A)])
 
 
@@ -217,18 +218,35 @@ class Ch4Run:
     margin: np.ndarray
 
 
+PROGRESS_STEPS = 250   # the progress bar advances every this many control periods
+
+
+def run_duration(sc: Ch4Scenario, target: PathTarget | None = None) -> float:
+    """Simulated time of one run [s]: the maze path's (or ``sim.duration``, if shorter and > 0)."""
+    if sc.operator.motion == "maze":
+        if target is None:
+            target, _ = maze_path(sc, sc.env.build().geometry)
+        return target.duration if sc.sim.duration == 0 else min(sc.sim.duration, target.duration)
+    if sc.sim.duration == 0:
+        raise ConfigError("sim.duration", "random operator motion needs a duration > 0")
+    return sc.sim.duration
+
+
+def run_steps(sc: Ch4Scenario) -> int:
+    """Number of control periods of one run."""
+    return int(round(run_duration(sc) / sc.sim.Ts))
+
+
 def simulate(sc: Ch4Scenario, enabled: bool, name: str, reporter: Reporter) -> Ch4Run:
     rng_op, rng_imp = (np.random.default_rng(s) for s in np.random.SeedSequence(sc.seed).spawn(2))
     maze = sc.env.build()
     if sc.operator.motion == "maze":
         target, x0 = maze_path(sc, maze.geometry)
-        duration = target.duration if sc.sim.duration == 0 else min(sc.sim.duration, target.duration)
+        duration = run_duration(sc, target)
     else:
+        duration = run_duration(sc)
         x0 = np.array([sc.operator.random_x, 0.0, 0.0])
         target = RandomTarget.draw(rng_op, x0, np.array(sc.operator.random_amplitude), sc.operator.random_f_max)
-        duration = sc.sim.duration
-        if duration == 0:
-            raise ConfigError("sim.duration", "random operator motion needs a duration > 0")
     imp = sc.impedance
     if imp.profile == "zones":
         profile = ZoneImpedanceMap(maze.geometry, damping_ratio=imp.damping_ratio, M_f=imp.M_f)
@@ -247,7 +265,8 @@ def simulate(sc: Ch4Scenario, enabled: bool, name: str, reporter: Reporter) -> C
     n = int(round(duration / sc.sim.Ts))
     rec = Recorder(n)
     try:
-        run_closed_loop(system, ctrl, n, rec, on_step=lambda k: reporter.advance(None) if k % 250 == 0 else None)
+        run_closed_loop(system, ctrl, n, rec,
+                        on_step=lambda k: reporter.advance(name) if k % PROGRESS_STEPS == PROGRESS_STEPS - 1 else None)
     except BilateralError as exc:
         raise ExperimentFailure(f"{name}: {exc}", ExperimentResult(sc.experiment, {}, {name: rec.trajectory()})) from exc
     traj = rec.trajectory({"filter": enabled})
@@ -264,6 +283,47 @@ def _rms(a: np.ndarray) -> list[float]:
     return np.sqrt(np.mean(a * a, axis=0)).tolist()
 
 
+def _peak_and_variation(f: np.ndarray) -> dict[str, float]:
+    """Peak norm [N] and total variation ``sum_k |f_k+1 - f_k|`` [N] of a force signal ``(n, m)``."""
+    return {"peak": float(np.max(np.linalg.norm(f, axis=1))),
+            "total_variation": float(np.sum(np.linalg.norm(np.diff(f, axis=0), axis=1)))}
+
+
+def zone_entries(t: Trajectory, beta_max_2: float, window: float = 0.3, settle_tol: float = 0.05) -> list[dict]:
+    """What the stiffness filter did at each zone change of the follower (figure 4.5).
+
+    For each entry: the desired stiffness before and after, whether it ``drops`` (no
+    axis rises), ``rises`` (no axis drops) or is ``mixed``; ``beta_2`` over the next
+    ``window`` s (min, mean, fraction of steps at its maximum; per-axis gains: the
+    smallest of them); and per axis the time until the filtered stiffness is within
+    ``settle_tol`` of the jump from the new desired value (None if it never is).
+    """
+    zone, time_, beta = t["zone"], t["t"], t["beta"]
+    K, Kd = t["K_f"], t["K_f_desired"]
+    b2 = beta[:, 1:-3].min(axis=1)
+    Ts = float(time_[1] - time_[0])
+    n_win = max(1, int(round(window / Ts)))
+    out = []
+    for k in np.flatnonzero(zone[1:] != zone[:-1]) + 1:
+        before, after = Kd[k - 1], Kd[k]
+        jump = after - before
+        kind = "drops" if np.all(jump <= 0) else "rises" if np.all(jump >= 0) else "mixed"
+        w = b2[k:k + n_win]
+        settle = []
+        for ax in range(K.shape[1]):
+            if jump[ax] == 0:
+                settle.append(0.0)
+                continue
+            ok = np.abs(K[k:, ax] - Kd[k:, ax]) <= settle_tol * abs(jump[ax])
+            settle.append(float(np.argmax(ok) * Ts) if ok.any() else None)
+        out.append({"t": float(time_[k]), "from": str(zone[k - 1]), "to": str(zone[k]),
+                    "K_desired_from": before.tolist(), "K_desired_to": after.tolist(), "stiffness": kind,
+                    "beta2_min": float(w.min()), "beta2_mean": float(w.mean()),
+                    "beta2_fraction_at_max": float(np.mean(w >= beta_max_2 - 1e-9)),
+                    "stiffness_settling_s": settle})
+    return out
+
+
 def run_vic(sc: Ch4Scenario, out_dir: Path | None = None, reporter: Reporter | None = None) -> ExperimentResult:
     reporter = reporter or NullReporter()
     wall0 = time.perf_counter()
@@ -272,13 +332,12 @@ def run_vic(sc: Ch4Scenario, out_dir: Path | None = None, reporter: Reporter | N
     if sc.passivity.compare and sc.passivity.enabled:
         runs.append(("unfiltered", False))
     out: dict[str, Ch4Run] = {}
-    reporter.start(len(runs), "runs")
+    reporter.start(len(runs) * (run_steps(sc) // PROGRESS_STEPS), "runs")
     try:
         for name, enabled in runs:
             out[name] = simulate(sc, enabled, name, reporter)
             save_trajectory(out_dir, name, out[name].trajectory)
             result.trajectories[name] = out[name].trajectory
-            reporter.advance(name)
     except ExperimentFailure as exc:
         raise keep_partial(exc, result, out_dir) from exc
     finally:
@@ -304,9 +363,11 @@ def run_vic(sc: Ch4Scenario, out_dir: Path | None = None, reporter: Reporter | N
         "force_tracking_rms": _rms(t["f_h"] + t["f_e"]),
         "beta_fraction_at_max": np.mean(beta >= bmax - 1e-9, axis=0).tolist(),
         "beta5_fraction_zero": float(np.mean(beta[:, -1] <= 1e-12)),
-        "leader_force_peak": float(np.max(np.linalg.norm(t["f_l_felt"], axis=1))),
-        "leader_force_total_variation": float(np.sum(np.linalg.norm(np.diff(t["f_l_felt"], axis=0), axis=1))),
+        "leader_force": _peak_and_variation(t["f_l_felt"]),
+        "damping_force": _peak_and_variation(t["f_damping"]),
         "tank_final": float(t["tank"][-1]),
+        "tank_max_level": float(np.max(t["tank"])),
+        "zone_entries": zone_entries(t, float(sc.passivity.beta_max[1])) if sc.impedance.profile == "zones" else [],
         "step_time_us": {"filter": timing_summary(t["filter_time_us"]),
                          "controller": timing_summary(t["controller_time_us"])},
         "n_steps": int(len(t)),
