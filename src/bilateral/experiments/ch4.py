@@ -369,7 +369,8 @@ def run_vic(sc: Ch4Scenario, out_dir: Path | None = None, reporter: Reporter | N
         "tank_max_level": float(np.max(t["tank"])),
         "zone_entries": zone_entries(t, float(sc.passivity.beta_max[1])) if sc.impedance.profile == "zones" else [],
         "step_time_us": {"filter": timing_summary(t["filter_time_us"]),
-                         "controller": timing_summary(t["controller_time_us"])},
+                         "controller": timing_summary(t["controller_time_us"]),
+                         "controller_with_dynamics": timing_summary(t["controller_time_us"] + t["dynamics_time_us"])},
         "n_steps": int(len(t)),
     })
     if "unfiltered" in out:

@@ -13,6 +13,7 @@ environment, as (4.21)-(4.22) require.
 
 from __future__ import annotations
 
+import time
 from dataclasses import replace
 from typing import Callable
 
@@ -74,8 +75,12 @@ class TeleopSystem3DoF:
         return np.concatenate([qd_l, qdd_l, qd_f, qdd_f, [power]])
 
     def observe(self) -> VICObservation:
+        """Task-space terms of both robots (what a controller computes from its models; their
+        cost is recorded as ``dynamics_time_us``) and the measured environment force."""
+        t0 = time.perf_counter()
         L = task_space_terms(self.leader, self.q_l, self.qd_l, coriolis_matrix=False)
         F = task_space_terms(self.follower, self.q_f, self.qd_f, coriolis_matrix=False)
+        self._dynamics_us = (time.perf_counter() - t0) * 1e6
         L = replace(L, x=L.x - self.offset)
         F = replace(F, x=F.x - self.offset)
         self._f_h, self._f_e, _ = self.port_forces(self.t, self.q_l, self.qd_l, self.q_f, self.qd_f)
@@ -99,4 +104,5 @@ class TeleopSystem3DoF:
     def signals(self) -> dict[str, object]:
         o = self._obs
         return {"t": self.t, "x_l": o.leader.x, "xd_l": o.leader.xd, "x_f": o.follower.x,
-                "xd_f": o.follower.xd, "f_h": self._f_h, "f_e": self._f_e, "E_in": self.E_in}
+                "xd_f": o.follower.xd, "f_h": self._f_h, "f_e": self._f_e, "E_in": self.E_in,
+                "dynamics_time_us": self._dynamics_us}
