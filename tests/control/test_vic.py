@@ -7,7 +7,7 @@ import pytest
 
 from bilateral.control.passivity import PassivitySettings
 from bilateral.control.vic import VariableImpedanceTeleop, VICObservation, VICSettings
-from bilateral.errors import InputError, NonFiniteError, NotPSDError
+from bilateral.errors import InputError, NonFiniteError, NotPSDError, ShapeError
 from bilateral.models.robot3dof import inverse_kinematics, omega3_like, omega7_like, task_space_terms
 
 OFFSET = np.array([0.16, 0.0, 0.0])
@@ -65,6 +65,8 @@ def test_bad_profile_output_and_measurements_are_named(rng):
     ctrl = VariableImpedanceTeleop(constant(np.eye(3) * 300, np.eye(3)))
     with pytest.raises(NonFiniteError, match="observation.f_e"):
         ctrl.step(observation(rng, f_e=np.array([0.0, np.nan, 0.0])))
+    with pytest.raises(ShapeError, match="observation.f_e"):
+        ctrl.step(observation(rng, f_e=np.zeros(2)))
 
 
 @pytest.mark.parametrize("kwargs, field", [({"M_f": 0.0}, "impedance.M_f"), ({"M_f": -0.3}, "impedance.M_f"),

@@ -44,8 +44,9 @@ condition ``b > K Ts / 2``), which the device's damping may pay instead of ``bet
 
 Implementation. One compiled kernel (numba) computes the coefficients, solves the
 LP with :func:`~bilateral.control.passivity_lp.lp_core`, checks that the desired
-stiffness and damping are symmetric positive semi-definite, and returns new state
-arrays (the previous ones are never modified, so an output can keep them).
+stiffness and damping are symmetric positive semi-definite and the measurements
+finite, and returns one new packed array of states and outputs (the previous one is
+never modified, so an output handed out earlier keeps its values).
 
 Per-axis gains (section 5.2.4.1, option ``per_axis``): ``beta_2`` becomes one
 gain per task-space axis, each filtering its own diagonal stiffness entry, so a
@@ -57,9 +58,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
-
 import numba
+import numpy as np
 
 from bilateral.control.passivity_lp import lp_core
 from bilateral.errors import InputError, NonFiniteError, NotPSDError

@@ -32,7 +32,7 @@ import numpy as np
 
 from bilateral.control.passivity import PassivityFilter, PassivityInput, PassivityOutput, PassivitySettings
 from bilateral.models.robot3dof import TaskSpaceTerms
-from bilateral.validation import as_array, check_positive
+from bilateral.validation import check_positive
 
 ImpedanceProfile = Callable[[np.ndarray, float], tuple[np.ndarray, np.ndarray]]
 """Map from the follower position ``x_f (m,)`` and time ``t`` [s] to the desired ``(K_f^d, D_f^d)``, each ``(m, m)``."""
@@ -117,10 +117,8 @@ class VariableImpedanceTeleop:
         self._storage = self.storage(obs)
         L, F = obs.leader, obs.follower
         f_e = np.asarray(obs.f_e, dtype=float)
-        if f_e.shape != (self.m,):
-            f_e = as_array("observation.f_e", obs.f_e, (self.m,))
-        # the filter names any measurement that is NaN or infinite, and any desired matrix
-        # that is not symmetric positive semi-definite
+        # the filter names any measurement of the wrong shape, NaN or infinite, and any
+        # desired matrix that is not symmetric positive semi-definite
         K_f_d, D_f_d = self.profile(F.x, obs.t)
         z = PassivityInput(L.x, L.xd, F.x, F.xd, f_e, self._K_l_d, K_f_d, self._D_l_d, D_f_d,
                            L.D if self.settings.count_leader_damping else None)
