@@ -52,6 +52,14 @@ def test_filtered_margin_within_one_percent_of_unfiltered_generation(name, reque
     assert s["passivity_margin_min"] >= -0.01 * s["energy_generated_unfiltered"]
 
 
+@pytest.mark.parametrize("seed", [1, 2])
+def test_stress_margin_holds_for_other_seeds(seed):
+    s = run("ch4-stress", f"seed={seed}")
+    assert s["passivity_margin_min_unfiltered"] < -1e-4
+    assert s["passivity_margin_min"] >= -0.01 * s["energy_generated_unfiltered"]
+    assert s["min_omega_where_no_slack"] >= -1e-9
+
+
 def entries(summary, to):
     return [e for e in summary["zone_entries"] if e["to"] == to]
 

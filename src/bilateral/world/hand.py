@@ -111,22 +111,30 @@ class PathTarget:
 
 @dataclass(frozen=True)
 class RandomTarget:
-    """Random smooth motion around ``center``: per axis, a sum of sines with seeded amplitudes and phases."""
+    """Random smooth motion around ``center``: per axis, a sum of sines with seeded frequencies
+    and phases, faded in over ``ramp`` s (cosine window) so that the hand starts from rest at
+    ``center``."""
 
     center: np.ndarray
     amplitude: np.ndarray
     frequencies: np.ndarray   # (3, n) [Hz]
     phases: np.ndarray        # (3, n) [rad]
+    ramp: float = 0.5
 
     @classmethod
-    def draw(cls, rng: np.random.Generator, center, amplitude, f_max: float = 2.0, n: int = 3) -> "RandomTarget":
+    def draw(cls, rng: np.random.Generator, center, amplitude, f_max: float = 2.0, n: int = 3,
+             ramp: float = 0.5) -> "RandomTarget":
         return cls(np.asarray(center, float), np.asarray(amplitude, float),
-                   rng.uniform(0.2, f_max, (3, n)), rng.uniform(0, 2 * np.pi, (3, n)))
+                   rng.uniform(0.2, f_max, (3, n)), rng.uniform(0, 2 * np.pi, (3, n)), ramp)
 
     def __call__(self, t: float) -> tuple[np.ndarray, np.ndarray]:
         w = 2 * np.pi * self.frequencies
         arg = w * t + self.phases
         n = self.frequencies.shape[1]
-        pos = self.center + self.amplitude * np.sin(arg).sum(axis=1) / n
-        vel = self.amplitude * (w * np.cos(arg)).sum(axis=1) / n
-        return pos, vel
+        s = self.amplitude * np.sin(arg).sum(axis=1) / n
+        sd = self.amplitude * (w * np.cos(arg)).sum(axis=1) / n
+        if t < self.ramp:
+            c = np.pi / self.ramp
+            fade, dfade = 0.5 - 0.5 * np.cos(c * t), 0.5 * c * np.sin(c * t)
+            return self.center + fade * s, fade * sd + dfade * s
+        return self.center + s, sd
