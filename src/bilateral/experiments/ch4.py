@@ -86,6 +86,7 @@ class OperatorSection:
     dwell_target: float = 0.5
     corner_cut: float = 0.03
     wall_bias: float = 0.005
+    ramp: float = 0.3
     random_amplitude: tuple[float, float, float] = (0.004, 0.03, 0.03)
     random_f_max: float = 2.0
     random_x: float = -0.0085
@@ -97,6 +98,7 @@ class OperatorSection:
         check_positive("operator.dwell_target", self.dwell_target, allow_zero=True)
         check_positive("operator.corner_cut", self.corner_cut, allow_zero=True)
         check_positive("operator.wall_bias", self.wall_bias, allow_zero=True)
+        check_positive("operator.ramp", self.ramp, allow_zero=True)
 
 
 @dataclass(frozen=True)
@@ -209,7 +211,7 @@ def maze_path(sc: Ch4Scenario, geometry: MazeGeometry) -> tuple[PathTarget, np.n
         [X, yc(b), zc(D)],                       # and let go
     ])
     dwell = (0.3, op.dwell_target, 0.1, 0.0, 0.0, 0.0, 0.0, 0.0, op.dwell_target, op.dwell_target)
-    return PathTarget(wp, op.speed, dwell), np.array([-geometry.depth + 0.0005, yc(g), zc(A)])
+    return PathTarget(wp, op.speed, dwell, op.ramp), np.array([-geometry.depth + 0.0005, yc(g), zc(A)])
 
 
 @dataclass
