@@ -25,11 +25,11 @@ def test_filter_keeps_omega_nonnegative_up_to_the_slack(rng, per_axis):
         z = random_input(rng)
         lam, zeta = f.coefficients(z)
         out = f.step(z)
-        assert out.beta.shape == ((7,) if per_axis else (5,))
+        assert out.beta.shape == ((9,) if per_axis else (5,))
         # omega is the affine function (4.33) of the chosen gains, and omega + slack >= 0
         assert out.omega == pytest.approx(float(lam @ out.beta + zeta), rel=1e-9, abs=1e-12)
         assert out.omega + out.slack >= -1e-9
-        bmax = np.array([316, 316, 75, 75, 100.0]) if not per_axis else np.array([316, 316, 316, 316, 75, 75, 100.0])
+        bmax = np.array([316, 316, 75, 75, 100.0]) if not per_axis else np.array([316.0] * 6 + [75, 75, 100.0])
         assert np.all(out.beta >= -1e-12) and np.all(out.beta <= bmax + 1e-9)
         n_active += out.beta[-1] > 0 or np.any(out.beta[:-1] < bmax[:-1] - 1e-9)
     assert n_active > 50  # the filter did have to act
@@ -188,3 +188,22 @@ def test_outputs_are_not_changed_by_later_steps(rng):
     np.testing.assert_array_equal(first.K_f, kept[0])
     np.testing.assert_array_equal(first.x_f_r, kept[1])
     np.testing.assert_array_equal(first.beta, kept[2])
+
+
+def test_per_axis_stiffness_filters_stay_symmetric_and_their_power_is_exact(rng):
+    """With full (non-diagonal) matrices, the per-axis update keeps K symmetric, and the storage
+    change of the stiffness step equals Ts * sum_j lambda_j beta_j over the stiffness gains."""
+    f = PassivityFilter(PassivitySettings(per_axis=True), 3)
+    A = rng.standard_normal((3, 3))
+    f.reset(np.zeros(3), np.zeros(3), A @ A.T * 20, np.eye(3) * 300)
+    for _ in range(50):
+        B, C = rng.standard_normal((3, 3)), rng.standard_normal((3, 3))
+        z = random_input(rng)
+        z.K_l_d, z.K_f_d = B @ B.T * 50, C @ C.T * 200
+        e_l, e_f = z.x_l - f.x_l_r, z.x_f - f.x_f_r
+        K_l0, K_f0 = f.K_l.copy(), f.K_f.copy()
+        out = f.step(z)
+        np.testing.assert_allclose(out.K_l, out.K_l.T, atol=1e-12)
+        np.testing.assert_allclose(out.K_f, out.K_f.T, atol=1e-12)
+        dV = 0.5 * e_l @ (out.K_l - K_l0) @ e_l + 0.5 * e_f @ (out.K_f - K_f0) @ e_f
+        assert dV == pytest.approx(-f.settings.Ts * out.lam[:6] @ out.beta[:6], rel=1e-9, abs=1e-15)

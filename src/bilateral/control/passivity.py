@@ -48,10 +48,15 @@ stiffness and damping are symmetric positive semi-definite and the measurements
 finite, and returns one new packed array of states and outputs (the previous one is
 never modified, so an output handed out earlier keeps its values).
 
-Per-axis gains (section 5.2.4.1, option ``per_axis``): ``beta_2`` becomes one
-gain per task-space axis, each filtering its own diagonal stiffness entry, so a
-stiffness decrease on one axis is no longer held back by an increase on
-another. ``p`` and ``beta_max`` of ``beta_2`` then apply to each axis.
+Per-axis gains (section 5.2.4.1, option ``per_axis``): ``beta_1`` and ``beta_2``
+each become one gain per task-space axis, ``B = diag(beta_i)``, and the stiffness
+filters become ``Kdot = 1/2 (B Kt + Kt B)``, which keeps ``K`` symmetric (entry
+``(i, j)`` moves at the mean gain of its two axes; a diagonal entry at its own).
+Their power ``1/2 e' Kdot e = 1/2 sum_i beta_i e_i (Kt e)_i`` is linear in the
+gains, with ``lambda_i = -1/2 e_i (Kt e)_i``, and the Euler step stays exact for
+the storage. A stiffness decrease on one axis is then no longer held back by an
+increase on another. ``p`` and ``beta_max`` of ``beta_1`` (``beta_2``) apply to
+each of its axes.
 """
 
 from __future__ import annotations
@@ -76,7 +81,7 @@ class PassivitySettings:
     beta_max : (5,) upper limits [1/s, 1/s, 1/s, 1/s, N s/m].
     slack_weight : weight ``p_6`` of the slack.
     Ts : control period [s].
-    per_axis : one follower stiffness gain per axis (section 5.2.4.1).
+    per_axis : one leader and one follower stiffness gain per axis (section 5.2.4.1).
     enabled : False applies the desired impedance and references unfiltered.
     tank : integral passivity with an energy tank (section 5.2.4.2).
     tank_max : tank capacity [J]; tank_initial : initial level [J].
@@ -168,7 +173,7 @@ class PassivityOutput:
     """Filtered impedance and references to apply, and what the filter decided.
 
     ``K_l, K_f, D_l`` (m, m); ``x_l_r, x_f_r, xd_f_r, xdd_f_r`` (m,); ``beta`` holds
-    ``[beta_1, beta_2 (one or m), beta_3, beta_4, beta_5]`` and ``lam`` their coefficients
+    ``[beta_1 (one or m), beta_2 (one or m), beta_3, beta_4, beta_5]`` and ``lam`` their coefficients
     ``lambda_j`` of (4.33); ``omega`` is the dissipated power (4.32) at the chosen gains,
     ``zeta`` its uncontrolled part, ``slack`` the LP slack, ``tank`` the tank level [J].
     The fields are read-only views of one array that the filter never modifies again.
@@ -196,6 +201,21 @@ class PassivityOutput:
     slack = property(lambda self: float(self._a[self._lay.omega + 1]))
     zeta = property(lambda self: float(self._a[self._lay.omega + 2]))
     tank = property(lambda self: float(self._a[self._lay.tank]))
+
+
+def expand_gains(values: np.ndarray, m: int, per_axis: bool) -> np.ndarray:
+    """Per-gain values ``[v_1, v_2, v_3, v_4, v_5]`` laid out as the filter's ``beta``: with
+    per-axis gains ``v_1`` and ``v_2`` are repeated ``m`` times each."""
+    v = np.asarray(values, dtype=float)
+    if not per_axis:
+        return v.copy()
+    return np.concatenate([np.full(m, v[0]), np.full(m, v[1]), v[2:]])
+
+
+def gain_slices(m: int, per_axis: bool) -> tuple[slice, slice]:
+    """Where ``beta_1`` and ``beta_2`` sit in ``beta`` (``beta_3..5`` are always the last three)."""
+    k = m if per_axis else 1
+    return slice(0, k), slice(k, 2 * k)
 
 
 _DESIRED = ("K_l_d", "K_f_d", "D_l_d", "D_f_d")
@@ -333,11 +353,18 @@ def _filter_step(x_l, xd_l, x_f, xd_f, f_e, K_l_d, K_f_d, D_l_d, D_f_d, D_dev, p
     lam = out[ilam:ilam + n]
     beta = out[ibeta:ibeta + n]
     # (4.32)-(4.33), with the discrete corrections of the reference filters
-    lam[0] = -0.5 * (_quad(K_l_d, e_l, e_l) - _quad(K_l, e_l, e_l))
     if per_axis:
+        # K <- K + Ts/2 (B Kt + Kt B), B = diag(beta): 1/2 e' Kdot e = 1/2 sum_i beta_i e_i (Kt e)_i
         for i in range(m):
-            lam[1 + i] = -0.5 * (K_f_d[i, i] - K_f[i, i]) * e_f[i] * e_f[i]
+            r_l = 0.0
+            r_f = 0.0
+            for j in range(m):
+                r_l += (K_l_d[i, j] - K_l[i, j]) * e_l[j]
+                r_f += (K_f_d[i, j] - K_f[i, j]) * e_f[j]
+            lam[i] = -0.5 * e_l[i] * r_l
+            lam[m + i] = -0.5 * e_f[i] * r_f
     else:
+        lam[0] = -0.5 * (_quad(K_l_d, e_l, e_l) - _quad(K_l, e_l, e_l))
         lam[1] = -0.5 * (_quad(K_f_d, e_f, e_f) - _quad(K_f, e_f, e_f))
     lam[n - 3] = _quad(K_l, e_l, xt_l) - 0.5 * Ts * cfg[7] * _quad(K_l, xt_l, xt_l)
     fe_xt = 0.0
@@ -372,11 +399,15 @@ def _filter_step(x_l, xd_l, x_f, xd_f, f_e, K_l_d, K_f_d, D_l_d, D_f_d, D_dev, p
         omega += lam[j] * beta[j]
     if tank_on:
         tank = min(tank_max, max(0.0, tank + Ts * omega))
-    b1, b3, b4, b5 = beta[0], beta[n - 3], beta[n - 2], beta[n - 1]
+    b3, b4, b5 = beta[n - 3], beta[n - 2], beta[n - 1]
     for i in range(m):
-        g2 = beta[1 + i] if per_axis else beta[1]
         for j in range(m):
-            out[i * m + j] = K_l[i, j] + Ts * b1 * (K_l_d[i, j] - K_l[i, j])
+            if per_axis:                # symmetric: entry (i, j) moves at the mean of its axes' gains
+                g1 = 0.5 * (beta[i] + beta[j])
+                g2 = 0.5 * (beta[m + i] + beta[m + j])
+            else:
+                g1, g2 = beta[0], beta[1]
+            out[i * m + j] = K_l[i, j] + Ts * g1 * (K_l_d[i, j] - K_l[i, j])
             out[iK_f + i * m + j] = K_f[i, j] + Ts * g2 * (K_f_d[i, j] - K_f[i, j])
             out[iD_l + i * m + j] = D_l_d[i, j]
         out[iD_l + i * m + i] += b5    # (4.27)
@@ -404,11 +435,7 @@ class PassivityFilter:
         self.m = m
         p = np.asarray(settings.p, dtype=float)
         bmax = np.asarray(settings.beta_max, dtype=float)
-        if settings.per_axis:
-            self._p = np.concatenate([[p[0]], np.full(m, p[1]), p[2:]])
-            self._bmax = np.concatenate([[bmax[0]], np.full(m, bmax[1]), bmax[2:]])
-        else:
-            self._p, self._bmax = p.copy(), bmax.copy()
+        self._p, self._bmax = expand_gains(p, m, settings.per_axis), expand_gains(bmax, m, settings.per_axis)
         self._lay = _Layout(m, self._p.size)
         self._zeros = np.zeros((m, m))
         self._shapes = ((m,), (m, m))

@@ -15,7 +15,7 @@ from typing import Literal
 
 import numpy as np
 
-from bilateral.control.passivity import PassivitySettings
+from bilateral.control.passivity import PassivitySettings, expand_gains, gain_slices
 from bilateral.control.vic import VariableImpedanceTeleop, VICSettings
 from bilateral.errors import BilateralError, ConfigError
 from bilateral.experiments.config import ScenarioBase, register_experiment, scenario_header
@@ -291,18 +291,19 @@ def _peak_and_variation(f: np.ndarray) -> dict[str, float]:
             "total_variation": float(np.sum(np.linalg.norm(np.diff(f, axis=0), axis=1)))}
 
 
-def zone_entries(t: Trajectory, beta_max_2: float, window: float = 0.3, settle_tol: float = 0.05) -> list[dict]:
+def zone_entries(t: Trajectory, beta_max_2: float, beta_2: slice, window: float = 0.3,
+                 settle_tol: float = 0.05) -> list[dict]:
     """What the stiffness filter did at each zone change of the follower (figure 4.5).
 
     For each entry: the desired stiffness before and after, whether it ``drops`` (no
     axis rises), ``rises`` (no axis drops) or is ``mixed``; ``beta_2`` over the next
-    ``window`` s (min, mean, fraction of steps at its maximum; per-axis gains: the
-    smallest of them); and per axis the time until the filtered stiffness is within
+    ``window`` s (min, mean, fraction of steps at its maximum; ``beta_2`` is where it sits
+    in ``beta``, with per-axis gains the smallest of them counts); and per axis the time until the filtered stiffness is within
     ``settle_tol`` of the jump from the new desired value (None if it never is).
     """
     zone, time_, beta = t["zone"], t["t"], t["beta"]
     K, Kd = t["K_f"], t["K_f_desired"]
-    b2 = beta[:, 1:-3].min(axis=1)
+    b2 = beta[:, beta_2].min(axis=1)
     Ts = float(time_[1] - time_[0])
     n_win = max(1, int(round(window / Ts)))
     out = []
@@ -347,9 +348,7 @@ def run_vic(sc: Ch4Scenario, out_dir: Path | None = None, reporter: Reporter | N
     main = out[runs[0][0]]
     t = main.trajectory
     beta = t["beta"]
-    bmax = np.asarray(sc.passivity.beta_max)
-    if sc.passivity.per_axis:
-        bmax = np.concatenate([[bmax[0]], np.full(3, bmax[1]), bmax[2:]])
+    bmax = expand_gains(sc.passivity.beta_max, 3, sc.passivity.per_axis)
     no_slack = t["slack"] <= 0.0
     s = result.summary
     s.update({
@@ -369,7 +368,8 @@ def run_vic(sc: Ch4Scenario, out_dir: Path | None = None, reporter: Reporter | N
         "damping_force": _peak_and_variation(t["f_damping"]),
         "tank_final": float(t["tank"][-1]),
         "tank_max_level": float(np.max(t["tank"])),
-        "zone_entries": zone_entries(t, float(sc.passivity.beta_max[1])) if sc.impedance.profile == "zones" else [],
+        "zone_entries": (zone_entries(t, float(sc.passivity.beta_max[1]), gain_slices(3, sc.passivity.per_axis)[1])
+                         if sc.impedance.profile == "zones" else []),
         "step_time_us": {"filter": timing_summary(t["filter_time_us"]),
                          "controller": timing_summary(t["controller_time_us"]),
                          "controller_with_dynamics": timing_summary(t["controller_time_us"] + t["dynamics_time_us"])},

@@ -7,6 +7,7 @@ from pathlib import Path
 import matplotlib.pyplot as plt
 import numpy as np
 
+from bilateral.control.passivity import gain_slices
 from bilateral.experiments.result import ExperimentResult
 from bilateral.sim.simulator import Trajectory
 
@@ -59,7 +60,7 @@ def plot_vic(result: ExperimentResult, out_dir: Path) -> list[Path]:
         _panel(ax[row], t, z, [(tr["K_f_desired"][:, axis], "k", "--", "desired $K_f^d$"),
                                (tr["K_f"][:, axis], "tab:blue", "-", "filtered $K_f$")], "stiffness [N/m]",
                f"follower stiffness {name}")
-    b2 = beta[:, 1:-3]
+    b2 = beta[:, gain_slices(3, per_axis=beta.shape[1] > 5)[1]]   # one gain, or one per axis
     _panel(ax[2], t, z, [(b2[:, i], c, "-", f"beta_2{'' if b2.shape[1] == 1 else ' ' + 'XYZ'[i]}")
                          for i, c in zip(range(b2.shape[1]), ("tab:purple", "tab:green", "tab:orange"))],
            "gain [1/s]", "stiffness filter gain beta_2")
