@@ -57,11 +57,11 @@ class EnvSection:
     """Foam block with the maze: stiffness [N/m] and damping [N s/m] of the floor and the walls, depth [m]."""
 
     foam_stiffness: float = 2000.0
-    foam_damping: float = 5.0
+    foam_damping: float = 20.0
     wall_stiffness: float = 3000.0
-    wall_damping: float = 5.0
+    wall_damping: float = 20.0
     depth: float = 0.010
-    friction: float = 0.0
+    friction: float = 0.3
     friction_velocity: float = 0.005
 
     def build(self) -> FoamMaze:
@@ -80,10 +80,10 @@ class OperatorSection:
     motion: Literal["maze", "random"] = "maze"
     speed: float = 0.05
     hand_stiffness: float = 200.0
-    hand_damping: float = 3.0
-    press_x: float = -0.011
+    hand_damping: float = 8.0
+    press_x: float = -0.014
     press_depth: float = 0.003
-    dwell_target: float = 0.5
+    dwell_target: float = 0.3
     corner_cut: float = 0.03
     wall_bias: float = 0.005
     ramp: float = 0.3
@@ -234,9 +234,9 @@ def run_duration(sc: Ch4Scenario, target: PathTarget | None = None) -> float:
     return sc.sim.duration
 
 
-def run_steps(sc: Ch4Scenario) -> int:
-    """Number of control periods of one run."""
-    return int(round(run_duration(sc) / sc.sim.Ts))
+def run_steps(sc: Ch4Scenario, duration: float | None = None) -> int:
+    """Number of control periods of one run (of ``duration`` if given)."""
+    return int(round((run_duration(sc) if duration is None else duration) / sc.sim.Ts))
 
 
 def simulate(sc: Ch4Scenario, enabled: bool, name: str, reporter: Reporter) -> Ch4Run:
@@ -264,7 +264,7 @@ def simulate(sc: Ch4Scenario, enabled: bool, name: str, reporter: Reporter) -> C
                                                         damping_smoothing_hz=sc.passivity.damping_smoothing_hz,
                                                         count_leader_damping=sc.passivity.device_damping))
     ctrl.reset(x0, x0)
-    n = int(round(duration / sc.sim.Ts))
+    n = run_steps(sc, duration)
     rec = Recorder(n)
     try:
         run_closed_loop(system, ctrl, n, rec,
@@ -297,9 +297,10 @@ def zone_entries(t: Trajectory, beta_max_2: float, beta_2: slice, window: float 
 
     For each entry: the desired stiffness before and after, whether it ``drops`` (no
     axis rises), ``rises`` (no axis drops) or is ``mixed``; ``beta_2`` over the next
-    ``window`` s (min, mean, fraction of steps at its maximum; ``beta_2`` is where it sits
-    in ``beta``, with per-axis gains the smallest of them counts); and per axis the time until the filtered stiffness is within
-    ``settle_tol`` of the jump from the new desired value (None if it never is).
+    ``window`` s (min, mean, fraction of steps at its maximum; ``beta_2`` says where it
+    sits in ``beta``, and of per-axis gains the smallest counts); and per axis the time
+    until the filtered stiffness is within ``settle_tol`` of the jump from the new
+    desired value (None if it never is).
     """
     zone, time_, beta = t["zone"], t["t"], t["beta"]
     K, Kd = t["K_f"], t["K_f_desired"]
