@@ -149,3 +149,15 @@ def test_closed_form_kinematics_match_complex_step(p, rng):
         np.testing.assert_allclose(
             joint_inertia(p, q) @ np.linalg.solve(t.J, np.zeros(3)) + coriolis_vector(p, q, qd),
             joint_coriolis(p, q, qd) @ qd, atol=1e-12)
+
+
+@pytest.mark.parametrize("p", ROBOTS, ids=lambda p: p.name)
+def test_compiled_handle_kinematics_match_the_reference_functions(p, rng):
+    from bilateral.models.robot3dof import handle_kinematics
+
+    for _ in range(20):
+        q, qd = random_state(rng)
+        x, xd, J = handle_kinematics(p, q, qd)
+        np.testing.assert_allclose(x, forward_kinematics(p, q), atol=1e-15)
+        np.testing.assert_allclose(J, jacobian(p, q), atol=1e-15)
+        np.testing.assert_allclose(xd, jacobian(p, q) @ qd, atol=1e-14)

@@ -35,8 +35,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import math
 
+import numba
 import numpy as np
 
 from bilateral.errors import InputError
@@ -68,6 +68,9 @@ class RobotParams:
             check_positive(f"robot.rotor_inertia[{i}]", v, allow_zero=True)
         for i, v in enumerate(self.joint_damping):
             check_positive(f"robot.joint_damping[{i}]", v, allow_zero=True)
+        packed = np.array([self.l1, self.l2, self.h, self.m1, self.m2, self.m_handle, *self.rotor_inertia,
+                           self.gravity, *self.joint_damping], dtype=float)
+        object.__setattr__(self, "_packed", packed)
         check_positive("robot.gravity", self.gravity, allow_zero=True)
 
 
@@ -119,36 +122,119 @@ def _point_jacobians(p: RobotParams, q: np.ndarray) -> list[np.ndarray]:
     return out
 
 
-def _kinematics(p: RobotParams, q: np.ndarray, qd: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
-    """Point Jacobians ``J_i (3, 3)`` and velocity-product accelerations ``Jd_i qd (3,)`` in closed form.
+@numba.njit(cache=True, nogil=True)
+def _dynamics_core(pv: np.ndarray, q: np.ndarray, qd: np.ndarray):
+    """Compiled closed-form terms at ``(q, qd)``: the point Jacobians ``Js (3, 3, 3)``, their
+    velocity-product accelerations ``accs (3, 3)``, ``H_q``, ``g_q`` and ``C_q qd``.
 
     For a point at radius ``r = a1 c2 + a2 c23`` and height ``z = a1 s2 + a2 s23``
     (rotated by ``q1``), the acceleration at zero joint acceleration is
     ``[-c1 w1^2 r - 2 s1 w1 rd + c1 rdd0, -s1 w1^2 r + 2 c1 w1 rd + s1 rdd0, zdd0]`` with
     ``rd = -a1 s2 w2 - a2 s23 w23``, ``rdd0 = -a1 c2 w2^2 - a2 c23 w23^2``,
     ``zdd0 = -a1 s2 w2^2 - a2 s23 w23^2`` and ``w23 = w2 + w3``. Tests compare it with
-    the complex-step derivative of the Jacobian.
+    the complex-step derivative of the Jacobian. ``pv`` is ``RobotParams._packed``.
     """
-    q1, q2, q3 = float(q[0]), float(q[1]), float(q[2])
-    w1, w2, w3 = float(qd[0]), float(qd[1]), float(qd[2])
+    l1, l2 = pv[0], pv[1]
+    masses = (pv[3], pv[4], pv[5])
+    w1, w2, w3 = qd[0], qd[1], qd[2]
     w23 = w2 + w3
-    c1, s1 = math.cos(q1), math.sin(q1)
-    c2, s2 = math.cos(q2), math.sin(q2)
-    c23, s23 = math.cos(q2 + q3), math.sin(q2 + q3)
-    Js, accs = [], []
-    for a1, a2 in ((0.5 * p.l1, 0.0), (p.l1, 0.5 * p.l2), (p.l1, p.l2)):
+    c1, s1 = np.cos(q[0]), np.sin(q[0])
+    c2, s2 = np.cos(q[1]), np.sin(q[1])
+    c23, s23 = np.cos(q[1] + q[2]), np.sin(q[1] + q[2])
+    Js = np.zeros((3, 3, 3))
+    accs = np.zeros((3, 3))
+    H_q = np.zeros((3, 3))
+    g_q = np.zeros(3)
+    Cq_qd = np.zeros(3)
+    arms = ((0.5 * l1, 0.0), (l1, 0.5 * l2), (l1, l2))
+    for k in range(3):
+        a1, a2 = arms[k]
         r = a1 * c2 + a2 * c23
         z = a1 * s2 + a2 * s23
         r3 = -a2 * s23
         z3 = a2 * c23
-        Js.append(np.array([[-s1 * r, -c1 * z, c1 * r3], [c1 * r, -s1 * z, s1 * r3], [0.0, r, z3]]))
+        J = Js[k]
+        J[0, 0], J[0, 1], J[0, 2] = -s1 * r, -c1 * z, c1 * r3
+        J[1, 0], J[1, 1], J[1, 2] = c1 * r, -s1 * z, s1 * r3
+        J[2, 0], J[2, 1], J[2, 2] = 0.0, r, z3
         rd = -a1 * s2 * w2 - a2 * s23 * w23
         rdd0 = -a1 * c2 * w2 * w2 - a2 * c23 * w23 * w23
         zdd0 = -a1 * s2 * w2 * w2 - a2 * s23 * w23 * w23
-        accs.append(np.array([-c1 * w1 * w1 * r - 2.0 * s1 * w1 * rd + c1 * rdd0,
-                              -s1 * w1 * w1 * r + 2.0 * c1 * w1 * rd + s1 * rdd0,
-                              zdd0]))
-    return Js, accs
+        acc = accs[k]
+        acc[0] = -c1 * w1 * w1 * r - 2.0 * s1 * w1 * rd + c1 * rdd0
+        acc[1] = -s1 * w1 * w1 * r + 2.0 * c1 * w1 * rd + s1 * rdd0
+        acc[2] = zdd0
+        m = masses[k]
+        for i in range(3):
+            g_q[i] += pv[9] * m * J[2, i]
+            for jj in range(3):
+                Cq_qd[i] += m * J[jj, i] * acc[jj]
+                for n in range(3):
+                    H_q[i, jj] += m * J[n, i] * J[n, jj]
+    for i in range(3):
+        H_q[i, i] += pv[6 + i]
+    return Js, accs, H_q, g_q, Cq_qd
+
+
+@numba.njit(cache=True, nogil=True)
+def _task_core(pv: np.ndarray, q: np.ndarray, qd: np.ndarray, min_singular: float):
+    """Compiled task-space terms (appendix A): ``x, xd, H, Cxd, g, J, H_q, g_q, D`` and the
+    singularity measure ``l1 l2 |sin q3| r / max(l1, l2)^2`` (below ``min_singular`` only
+    that measure is meaningful)."""
+    Js, accs, H_q, g_q, Cq_qd = _dynamics_core(pv, q, qd)
+    J = Js[2].copy()
+    l1, l2 = pv[0], pv[1]
+    r_handle = np.sqrt(J[0, 0] ** 2 + J[1, 0] ** 2)
+    sing = l1 * l2 * abs(np.sin(q[2])) * r_handle / max(l1, l2) ** 2
+    if sing < min_singular:
+        z3, z33 = np.zeros(3), np.zeros((3, 3))
+        return z3, z3, z33, z3, z3, J, H_q, g_q, z33, sing
+    Jinv = np.linalg.inv(J)
+    H = Jinv.T @ H_q @ Jinv
+    H = 0.5 * (H + H.T)
+    xd = J @ qd
+    Cxd = Jinv.T @ (Cq_qd - H_q @ (Jinv @ accs[2]))
+    g = Jinv.T @ g_q
+    B = np.diag(pv[10:13])
+    D = Jinv.T @ B @ Jinv
+    D = 0.5 * (D + D.T)
+    # handle position: radius and height of the third point, rotated by q1
+    r = l1 * np.cos(q[1]) + l2 * np.cos(q[1] + q[2])
+    x = np.array([np.cos(q[0]) * r, np.sin(q[0]) * r, pv[2] + l1 * np.sin(q[1]) + l2 * np.sin(q[1] + q[2])])
+    return x, xd, H, Cxd, g, J, H_q, g_q, D, sing
+
+
+@numba.njit(cache=True, nogil=True)
+def _joint_acceleration_core(pv: np.ndarray, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
+    Js, accs, H_q, g_q, Cq_qd = _dynamics_core(pv, q, qd)
+    rhs = np.empty(3)
+    for i in range(3):
+        rhs[i] = tau[i] - Cq_qd[i] - pv[10 + i] * qd[i] - g_q[i]
+    return np.linalg.solve(H_q, rhs)
+
+
+@numba.njit(cache=True, nogil=True)
+def _handle_core(pv: np.ndarray, q: np.ndarray, qd: np.ndarray):
+    l1, l2 = pv[0], pv[1]
+    c1, s1 = np.cos(q[0]), np.sin(q[0])
+    r = l1 * np.cos(q[1]) + l2 * np.cos(q[1] + q[2])
+    z = l1 * np.sin(q[1]) + l2 * np.sin(q[1] + q[2])
+    r3 = -l2 * np.sin(q[1] + q[2])
+    z3 = l2 * np.cos(q[1] + q[2])
+    J = np.array([[-s1 * r, -c1 * z, c1 * r3], [c1 * r, -s1 * z, s1 * r3], [0.0, r, z3]])
+    return np.array([c1 * r, s1 * r, pv[2] + z]), J @ qd, J
+
+
+def handle_kinematics(p: RobotParams, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Handle position ``x``, velocity ``xd = J qd`` and Jacobian ``J`` (compiled; real inputs only,
+    where :func:`forward_kinematics` and :func:`jacobian` also take complex steps)."""
+    return _handle_core(p._packed, np.asarray(q, dtype=float), np.asarray(qd, dtype=float))
+
+
+def _kinematics(p: RobotParams, q: np.ndarray, qd: np.ndarray) -> tuple[list[np.ndarray], list[np.ndarray]]:
+    """Point Jacobians ``J_i (3, 3)`` and velocity-product accelerations ``Jd_i qd (3,)`` in closed form."""
+    Js, accs, _, _, _ = _dynamics_core(p._packed, np.asarray(q, dtype=float), np.asarray(qd, dtype=float))
+    return list(Js), list(accs)
 
 
 def forward_kinematics(p: RobotParams, q: np.ndarray) -> np.ndarray:
@@ -242,28 +328,15 @@ def task_space_terms(p: RobotParams, q: object, qd: object, min_singular: float 
     """
     q = as_array("q", q, (3,))
     qd = as_array("qd", qd, (3,))
-    Js, accs = _kinematics(p, q, qd)
-    J = Js[2]
-    # |det J| = l1 l2 |sin q3| r: singular when the arm is stretched or folded, or over the base axis
-    r_handle = float(np.hypot(J[0, 0], J[1, 0]))
-    sing = p.l1 * p.l2 * abs(math.sin(q[2])) * r_handle / max(p.l1, p.l2) ** 2
+    x, xd, H, Cxd, g, J, H_q, g_q, D, sing = _task_core(p._packed, q, qd, float(min_singular))
     if sing < min_singular:
         raise InputError("q", f"configuration {q} is too close to a kinematic singularity")
-    H_q = (p.m1 * Js[0].T @ Js[0] + p.m2 * Js[1].T @ Js[1] + p.m_handle * Js[2].T @ Js[2]
-           + np.diag(p.rotor_inertia))
-    g_q = p.gravity * (p.m1 * Js[0][2] + p.m2 * Js[1][2] + p.m_handle * Js[2][2])
-    Cq_qd = p.m1 * Js[0].T @ accs[0] + p.m2 * Js[1].T @ accs[1] + p.m_handle * Js[2].T @ accs[2]
-    Jinv = np.linalg.inv(J)
-    H = Jinv.T @ H_q @ Jinv
-    xd = J @ qd
-    Cxd = Jinv.T @ (Cq_qd - H_q @ (Jinv @ accs[2]))
     C = None
     if coriolis_matrix:
+        Jinv = np.linalg.inv(J)
         Jd = jacobian_derivative(p, q, qd)
         C = Jinv.T @ (joint_coriolis(p, q, qd) - H_q @ Jinv @ Jd) @ Jinv
-    D = (Jinv.T * np.asarray(p.joint_damping)) @ Jinv
-    return TaskSpaceTerms(forward_kinematics(p, q), xd, 0.5 * (H + H.T), C, Cxd,
-                          Jinv.T @ g_q, J, H_q, g_q, 0.5 * (D + D.T))
+    return TaskSpaceTerms(x, xd, H, C, Cxd, g, J, H_q, g_q, D)
 
 
 def inverse_kinematics(p: RobotParams, x: object, elbow_up: bool = True) -> np.ndarray:
@@ -295,10 +368,6 @@ def coriolis_vector(p: RobotParams, q: np.ndarray, qd: np.ndarray) -> np.ndarray
 
 
 def joint_acceleration(p: RobotParams, q: np.ndarray, qd: np.ndarray, tau: np.ndarray) -> np.ndarray:
-    """Forward dynamics ``qdd = H_q^-1 (tau - C_q qd - B qd - g_q)`` (closed-form kinematics)."""
-    Js, accs = _kinematics(p, q, qd)
-    H_q = (p.m1 * Js[0].T @ Js[0] + p.m2 * Js[1].T @ Js[1] + p.m_handle * Js[2].T @ Js[2]
-           + np.diag(p.rotor_inertia))
-    g_q = p.gravity * (p.m1 * Js[0][2] + p.m2 * Js[1][2] + p.m_handle * Js[2][2])
-    Cq_qd = p.m1 * Js[0].T @ accs[0] + p.m2 * Js[1].T @ accs[1] + p.m_handle * Js[2].T @ accs[2]
-    return np.linalg.solve(H_q, tau - Cq_qd - np.asarray(p.joint_damping) * qd - g_q)
+    """Forward dynamics ``qdd = H_q^-1 (tau - C_q qd - B qd - g_q)`` (compiled closed form)."""
+    return _joint_acceleration_core(p._packed, np.asarray(q, dtype=float), np.asarray(qd, dtype=float),
+                                    np.asarray(tau, dtype=float))

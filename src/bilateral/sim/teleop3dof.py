@@ -23,9 +23,8 @@ from bilateral.control.vic import VICCommand, VICObservation
 from bilateral.validation import check_integer_multiple
 from bilateral.models.robot3dof import (
     RobotParams,
-    forward_kinematics,
+    handle_kinematics,
     inverse_kinematics,
-    jacobian,
     joint_acceleration,
     task_space_terms,
 )
@@ -56,8 +55,8 @@ class TeleopSystem3DoF:
         self.E_in = 0.0
 
     def _task(self, p: RobotParams, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        J = jacobian(p, q)
-        return forward_kinematics(p, q) - self.offset, J @ qd, J
+        x, xd, J = handle_kinematics(p, q, qd)
+        return x - self.offset, xd, J
 
     def port_forces(self, t: float, q_l, qd_l, q_f, qd_f) -> tuple[np.ndarray, np.ndarray, tuple]:
         x_l, xd_l, J_l = self._task(self.leader, q_l, qd_l)
