@@ -53,6 +53,8 @@ class TeleopSystem3DoF:
         self.qd_f = np.zeros(3)
         self.t = 0.0
         self.E_in = 0.0
+        # load the compiled dynamics now, not inside the first timed control period
+        task_space_terms(self.leader, self.q_l, self.qd_l, coriolis_matrix=False)
 
     def _task(self, p: RobotParams, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         x, xd, J = handle_kinematics(p, q, qd)
