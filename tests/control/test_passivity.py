@@ -207,3 +207,25 @@ def test_per_axis_stiffness_filters_stay_symmetric_and_their_power_is_exact(rng)
         np.testing.assert_allclose(out.K_f, out.K_f.T, atol=1e-12)
         dV = 0.5 * e_l @ (out.K_l - K_l0) @ e_l + 0.5 * e_f @ (out.K_f - K_f0) @ e_f
         assert dV == pytest.approx(-f.settings.Ts * out.lam[:6] @ out.beta[:6], rel=1e-9, abs=1e-15)
+
+
+def test_reference_step_storage_change_is_covered_by_its_power_term(rng):
+    """Discrete dissipativity of (4.25): the change of 1/2 e_l' K_l e_l caused by the Euler step of
+    x_l^r never exceeds what omega books for it, -Ts lambda_3 beta_3 (with the second-order
+    correction; without it the bound fails by 1/2 Ts^2 beta_3^2 x~' K_l x~)."""
+    s = PassivitySettings()
+    worst = -np.inf
+    for _ in range(500):
+        f = PassivityFilter(s, 3)
+        A = rng.standard_normal((3, 3))
+        K_l = A @ A.T * 100
+        f.reset(rng.normal(0, 0.01, 3), rng.normal(0, 0.01, 3), K_l, np.eye(3) * 300)
+        z = random_input(rng)
+        z.K_l_d = K_l.copy()                       # no stiffness change: only the reference moves
+        e0 = z.x_l - f.x_l_r
+        out = f.step(z)
+        e1 = z.x_l - out.x_l_r
+        dV = 0.5 * e1 @ K_l @ e1 - 0.5 * e0 @ K_l @ e0
+        booked = -s.Ts * out.lam[-3] * out.beta[-3]
+        worst = max(worst, dV - booked)
+    assert worst <= 1e-15
