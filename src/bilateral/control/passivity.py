@@ -147,26 +147,42 @@ class PassivityInput:
     D_l_dev: np.ndarray | None = None
 
 
+@numba.njit(cache=True, nogil=True)
+def _offsets(m: int, n: int) -> tuple[int, int, int, int, int, int, int, int, int, int, int]:
+    """Start of each block of the packed filter array, for ``m`` axes and ``n`` gains: the states
+    ``K_l, K_f (m, m), x_l_r, x_f_r, xd_f_r (m,), tank``, then the step's outputs
+    ``D_l (m, m), xdd_f_r (m,), beta, lambda (n,), omega, slack, zeta, error code``.
+    Returns ``(K_f, x_l_r, x_f_r, xd_f_r, tank, D_l, xdd_f_r, beta, lam, omega, size)``
+    (``K_l`` starts at 0); the kernel and :class:`_Layout` both read it."""
+    mm = m * m
+    tank = 2 * mm + 3 * m
+    D_l = tank + 1
+    xdd = D_l + mm
+    beta = xdd + m
+    lam = beta + n
+    omega = lam + n
+    return mm, 2 * mm, 2 * mm + m, 2 * mm + 2 * m, tank, D_l, xdd, beta, lam, omega, omega + 4
+
+
 class _Layout:
-    """Offsets of the packed filter array: the states ``K_l, K_f (m, m), x_l_r, x_f_r, xd_f_r (m,),
-    tank``, then the step's outputs ``D_l (m, m), xdd_f_r (m,), beta, lambda (n,), omega, slack,
-    zeta, error code``."""
+    """The blocks of the packed filter array (:func:`_offsets`) as slices."""
 
     def __init__(self, m: int, n: int) -> None:
         self.m, self.n = m, n
         mm = m * m
+        K_f, x_l_r, x_f_r, xd_f_r, tank, D_l, xdd, beta, lam, omega, size = _offsets(m, n)
         self.K_l = slice(0, mm)
-        self.K_f = slice(mm, 2 * mm)
-        self.x_l_r = slice(2 * mm, 2 * mm + m)
-        self.x_f_r = slice(2 * mm + m, 2 * mm + 2 * m)
-        self.xd_f_r = slice(2 * mm + 2 * m, 2 * mm + 3 * m)
-        self.tank = 2 * mm + 3 * m
-        self.D_l = slice(self.tank + 1, self.tank + 1 + mm)
-        self.xdd_f_r = slice(self.D_l.stop, self.D_l.stop + m)
-        self.beta = slice(self.xdd_f_r.stop, self.xdd_f_r.stop + n)
-        self.lam = slice(self.beta.stop, self.beta.stop + n)
-        self.omega = self.lam.stop
-        self.size = self.omega + 4
+        self.K_f = slice(K_f, K_f + mm)
+        self.x_l_r = slice(x_l_r, x_l_r + m)
+        self.x_f_r = slice(x_f_r, x_f_r + m)
+        self.xd_f_r = slice(xd_f_r, xd_f_r + m)
+        self.tank = tank
+        self.D_l = slice(D_l, D_l + mm)
+        self.xdd_f_r = slice(xdd, xdd + m)
+        self.beta = slice(beta, beta + n)
+        self.lam = slice(lam, lam + n)
+        self.omega = omega
+        self.size = size
 
 
 class PassivityOutput:
@@ -293,7 +309,7 @@ def _is_psd(M: np.ndarray, A: np.ndarray) -> bool:
 
 @numba.njit(cache=True, nogil=True)
 def _filter_step(x_l, xd_l, x_f, xd_f, f_e, K_l_d, K_f_d, D_l_d, D_f_d, D_dev, prev, cfg, work):
-    """One filter period from the packed states ``prev`` (see :class:`_Layout`) to a new packed array.
+    """One filter period from the packed states ``prev`` (see :func:`_offsets`) to a new packed array.
 
     ``cfg = [Ts, slack_weight, per_axis, enabled, tank_on, tank_max, speed_threshold,
     beta_max_3, beta_max_4, m, p (n), beta_max (n)]`` for ``m`` axes and ``n`` gains;
@@ -308,12 +324,8 @@ def _filter_step(x_l, xd_l, x_f, xd_f, f_e, K_l_d, K_f_d, D_l_d, D_f_d, D_dev, p
     Ts, p_slack = cfg[0], cfg[1]
     per_axis, enabled, tank_on = cfg[2] > 0.5, cfg[3] > 0.5, cfg[4] > 0.5
     tank_max, v_thr = cfg[5], cfg[6]
-    iK_f, ix_l_r, ix_f_r, ixd_r, itank = mm, 2 * mm, 2 * mm + m, 2 * mm + 2 * m, 2 * mm + 3 * m
-    iD_l = itank + 1
-    ixdd, ibeta = iD_l + mm, iD_l + mm + m
-    ilam = ibeta + n
-    iomega = ilam + n
-    out = np.zeros(iomega + 4)
+    iK_f, ix_l_r, ix_f_r, ixd_r, itank, iD_l, ixdd, ibeta, ilam, iomega, size = _offsets(m, n)
+    out = np.zeros(size)
     vecs = (x_l, xd_l, x_f, xd_f, f_e)
     for k in range(5):
         if vecs[k].shape[0] != m:

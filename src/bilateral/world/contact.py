@@ -99,7 +99,7 @@ class FoamMaze:
 
     def __post_init__(self) -> None:
         for n in ("foam_stiffness", "foam_damping", "wall_stiffness", "wall_damping", "friction"):
-            check_positive(f"env.{n}", getattr(self, n), allow_zero=n != "foam_stiffness" and n != "wall_stiffness")
+            check_positive(f"env.{n}", getattr(self, n), allow_zero=not n.endswith("stiffness"))
         check_positive("env.friction_velocity", self.friction_velocity)
 
     def force(self, x: np.ndarray, xd: np.ndarray) -> np.ndarray:
@@ -119,20 +119,20 @@ class FoamMaze:
         f = np.zeros(3)
         # the solid foam below the channel floor also lies under the walls
         floor = kelvin_voigt(-self.geometry.depth - X, -xd[0], self.foam_stiffness, self.foam_damping)
-        if X >= 0.0 or self.geometry.zone(Y, Z) is not None:
+        r = self.geometry.nearest(Y, Z)
+        dy = max(r.y0 - Y, 0.0, Y - r.y1)
+        dz = max(r.z0 - Z, 0.0, Z - r.z1)
+        if X >= 0.0 or (dy == 0.0 and dz == 0.0):   # above the surface, or inside a channel
             f[0] = floor
             return f
         # outside the channels, below the surface the tip is inside the foam: it is pushed out
         # along the shortest way, up through the surface or sideways back into the nearest channel
-        r = self.geometry.nearest(Y, Z)
-        dy = max(r.y0 - Y, 0.0, Y - r.y1)
-        dz = max(r.z0 - Z, 0.0, Z - r.z1)
         d_lat, axis = min((d, a) for d, a in ((dy, 1), (dz, 2)) if d > 0.0)
         if -X <= d_lat:
             f[0] = kelvin_voigt(-X, -xd[0], self.foam_stiffness, self.foam_damping)
             return f
         f[0] = floor
-        lo, hi = (r.y0, r.y1) if axis == 1 else (r.z0, r.z1)
+        lo = r.y0 if axis == 1 else r.z0
         coord = Y if axis == 1 else Z
         sgn = 1.0 if coord < lo else -1.0
         f[axis] = sgn * kelvin_voigt(d_lat, -sgn * xd[axis], self.wall_stiffness, self.wall_damping)
