@@ -126,22 +126,39 @@ def print_trial_table(summary: dict, console: Any) -> None:
 @click.option("--seed", type=int, default=None, help="Root seed of every random choice.")
 @click.option("--no-plots", is_flag=True, help="Skip the PNG figures.")
 @click.option("--quiet", is_flag=True, help="No progress bar or tables.")
+@click.option("--realtime", is_flag=True, help="Pace the closed loops in real time at the control period.")
+@click.option("--priority", type=int, default=80, show_default=True, help="SCHED_FIFO priority (0: normal).")
+@click.option("--cpu", type=int, default=-1, help="Pin the loop to this CPU (-1: any).")
+@click.option("--overrun", type=click.Choice(["skip", "late"]), default="skip", show_default=True)
 def run(
-    scenario: str, overrides: tuple[str, ...], out_dir: Path | None, seed: int | None, no_plots: bool, quiet: bool
+    scenario: str,
+    overrides: tuple[str, ...],
+    out_dir: Path | None,
+    seed: int | None,
+    no_plots: bool,
+    quiet: bool,
+    realtime: bool,
+    priority: int,
+    cpu: int,
+    overrun: str,
 ) -> None:
     """Run SCENARIO (a shipped name or a TOML path)."""
     from bilateral.experiments import load_scenario, run_to_dir
     from bilateral.plotting import plot_result
+    from bilateral.runtime import LoopSettings
 
     try:
         loaded = load_scenario(scenario, list(overrides), seed)
+        pacing = LoopSettings(priority=priority, cpu=cpu, overrun=cast(Any, overrun)) if realtime else None
+        if pacing is not None and not loaded.experiment.realtime:
+            raise InputError("--realtime", f"experiment {loaded.experiment.name!r} has no real-time mode")
     except InputError as exc:
         _bad_input(exc)
     if out_dir is None:
         stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
         out_dir = Path("runs") / f"{loaded.scenario.name}-{stamp}"
     reporter = RichReporter(quiet)
-    outcome = run_to_dir(loaded, out_dir, reporter, None if no_plots else plot_result)
+    outcome = run_to_dir(loaded, out_dir, reporter, None if no_plots else plot_result, realtime=pacing)
     summary = outcome.summary
     if outcome.exit_code == EXIT_BAD_INPUT:
         _bad_input(summary["error"])

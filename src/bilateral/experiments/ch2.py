@@ -471,4 +471,6 @@ AUTOTUNE = register(
     QUICK,
     collect=("validation.metric", "best_observed.metric", "n_fallback", "max_input_violation"),
 )
-MPC = register("ch2-mpc", Ch2Scenario, run_mpc, QUICK, collect=("metric", "n_fallback", "max_input_violation"))
+MPC = register(
+    "ch2-mpc", Ch2Scenario, run_mpc, QUICK, collect=("metric", "n_fallback", "max_input_violation"), realtime=True
+)

@@ -512,4 +512,5 @@ VIC = register(
         "passivity_margin_min",
         "max_slack",
     ),
+    realtime=True,
 )

@@ -12,14 +12,20 @@ figures) and returns the exit code.
 Status. ``summary["status"]`` is ``"ok"``, the first condition flagged with
 :meth:`RunContext.flag` (``"energy_generated"`` before ``"degraded"``), or
 ``"failed"``; ``summary["conditions"]`` lists every flagged condition with its detail.
+
+Real time. Given :class:`~bilateral.runtime.loop.LoopSettings`, every closed loop of the run is
+paced at its control period by one :class:`~bilateral.runtime.loop.Pacer` (only experiments
+registered with ``realtime=True`` accept it); ``summary["loop"]`` holds what the pacer measured
+and a run in which any period overran is flagged ``"deadlines_missed"``.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -28,9 +34,10 @@ from bilateral.experiments.config import LoadedScenario, load_scenario, scenario
 from bilateral.experiments.registry import Experiment
 from bilateral.experiments.result import ExperimentFailure, ExperimentResult, NullReporter, Reporter
 from bilateral.jsonfile import write_json
+from bilateral.runtime.loop import LoopSettings, Pacer
 from bilateral.sim.simulator import Controller, Recorder, System, Trajectory, run_closed_loop
 
-CONDITION_ORDER = ("energy_generated", "degraded")
+CONDITION_ORDER = ("energy_generated", "degraded", "deadlines_missed")
 """Named conditions a run can survive, most serious first (the status shows the first present)."""
 
 Plotter = Callable[[ExperimentResult, Path], list[Path]]
@@ -61,6 +68,7 @@ class RunContext:
         out_dir: Path | None,
         reporter: Reporter,
         save_trajectories: bool = True,
+        realtime: LoopSettings | None = None,
     ) -> None:
         self.experiment = experiment
         self.scenario = scenario
@@ -71,6 +79,32 @@ class RunContext:
         self.trajectories: dict[str, Trajectory] = {}
         self.extras: dict[str, Any] = {}
         self.conditions: dict[str, list[str]] = {}
+        self.realtime = realtime
+        self.pacer: Pacer | None = None
+        self._resources = contextlib.ExitStack()
+
+    def _pacer_for(self, system: System) -> Pacer | None:
+        """The run's pacer (made, and its real-time options applied, on the first closed loop)."""
+        if self.realtime is None:
+            return None
+        if self.pacer is None:
+            self.pacer = self._resources.enter_context(Pacer(replace(self.realtime, period=system.Ts)))
+        elif abs(self.pacer.settings.period - system.Ts) > 1e-12:
+            raise InputError("--realtime", "every closed loop of a real-time run must share one control period")
+        return self.pacer
+
+    def close(self) -> None:
+        """Undo the real-time options; put the loop's figures in the summary."""
+        self._resources.close()
+        if self.pacer is not None:
+            loop = self.pacer.stats.summary()
+            self.summary["loop"] = loop
+            if loop["n_overruns"]:
+                self.flag(
+                    "deadlines_missed",
+                    f"{loop['n_overruns']} of {loop['n_periods']} periods overran "
+                    f"(longest run {loop['max_consecutive_overruns']}, {loop['n_skipped_periods']} skipped)",
+                )
 
     def record(self, name: str, traj: Trajectory, keep: bool = True) -> Trajectory:
         """Save ``name.npz`` at once (nothing is lost if a later trial fails); keep it for the figures."""
@@ -94,7 +128,7 @@ class RunContext:
         recorded as ``name`` and ends the run (exit 1)."""
         rec = recorder if recorder is not None else Recorder(n_steps)
         try:
-            return run_closed_loop(system, controller, n_steps, rec, on_step)
+            return run_closed_loop(system, controller, n_steps, rec, on_step, self._pacer_for(system))
         except BilateralError as exc:
             self.record(name, rec.trajectory())
             raise ExperimentFailure(f"{name}: {exc}") from exc
@@ -113,16 +147,28 @@ class RunContext:
 
 
 def run_experiment(
-    loaded: LoadedScenario, out_dir: Path | None = None, reporter: Reporter | None = None, trajectories: bool = True
+    loaded: LoadedScenario,
+    out_dir: Path | None = None,
+    reporter: Reporter | None = None,
+    trajectories: bool = True,
+    realtime: LoopSettings | None = None,
 ) -> ExperimentResult:
     """Run a loaded scenario; raise :class:`ExperimentFailure` (with what was recorded) if it fails.
 
     ``trajectories=False`` keeps the trajectories in memory only (no ``.npz`` in ``out_dir``).
+    ``realtime`` paces the run's closed loops (the period is each loop's control period).
     """
-    ctx = RunContext(loaded.experiment, loaded.scenario, out_dir, reporter or NullReporter(), trajectories)
+    if realtime is not None and not loaded.experiment.realtime:
+        raise InputError(
+            "--realtime", f"experiment {loaded.experiment.name!r} has no real-time mode (it runs offline only)"
+        )
+    ctx = RunContext(loaded.experiment, loaded.scenario, out_dir, reporter or NullReporter(), trajectories, realtime)
     wall0 = time.perf_counter()
     try:
-        loaded.experiment.run(loaded.scenario, ctx)
+        try:
+            loaded.experiment.run(loaded.scenario, ctx)
+        finally:
+            ctx.close()
     except Exception as exc:
         exit_code = 1
         if isinstance(exc, ExperimentFailure):
@@ -158,11 +204,12 @@ def run_to_dir(
     reporter: Reporter | None = None,
     plotter: Plotter | None = None,
     trajectories: bool = True,
+    realtime: LoopSettings | None = None,
 ) -> RunOutcome:
     """``bilateral run``: run ``loaded`` into ``out_dir`` and write ``summary.json`` whatever happens."""
     out_dir.mkdir(parents=True, exist_ok=True)
     try:
-        result = run_experiment(loaded, out_dir, reporter, trajectories)
+        result = run_experiment(loaded, out_dir, reporter, trajectories, realtime)
     except ExperimentFailure as exc:
         summary = dict(exc.result.summary if exc.result else {}, status="failed", error=str(exc), source=loaded.source)
         write_json(out_dir / "summary.json", summary)

@@ -36,6 +36,10 @@ class Experiment:
         ``--set`` overrides for a brief run of any scenario of this experiment.
     collect : tuple of str
         The summary values a campaign aggregates by default (dotted paths).
+    realtime : bool
+        Whether the experiment can run paced in real time (``bilateral run --realtime``): its
+        closed loops all go through ``ctx.closed_loop`` at one control period, and nothing
+        between them takes longer than a period.
     """
 
     name: str
@@ -43,6 +47,7 @@ class Experiment:
     run: ExperimentFunction
     quick: tuple[str, ...] = ()
     collect: tuple[str, ...] = ()
+    realtime: bool = False
 
 
 class Registry:
@@ -76,7 +81,12 @@ EXPERIMENTS = Registry()
 
 
 def register(
-    name: str, schema: type, run: ExperimentFunction, quick: tuple[str, ...] = (), collect: tuple[str, ...] = ()
+    name: str,
+    schema: type,
+    run: ExperimentFunction,
+    quick: tuple[str, ...] = (),
+    collect: tuple[str, ...] = (),
+    realtime: bool = False,
 ) -> Experiment:
     """Add an experiment to :data:`EXPERIMENTS` and return it."""
-    return EXPERIMENTS.add(Experiment(name, schema, run, quick, collect))
+    return EXPERIMENTS.add(Experiment(name, schema, run, quick, collect, realtime))

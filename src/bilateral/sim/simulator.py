@@ -13,9 +13,12 @@ import time
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import TYPE_CHECKING, Any, Protocol
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from bilateral.runtime.loop import Pacer
 
 
 class System(Protocol):
@@ -114,8 +117,14 @@ def run_closed_loop(
     n_steps: int,
     recorder: Recorder | None = None,
     on_step: Callable[[int], None] | None = None,
+    pacer: Pacer | None = None,
 ) -> Recorder:
     """Step the loop ``n_steps`` times, recording into ``recorder`` (a new one if omitted).
+
+    With a ``pacer`` (:class:`~bilateral.runtime.loop.Pacer`, already entered) the loop runs in
+    real time: each period waits for its deadline, and ``n_steps`` counts periods. A period the
+    pacer skipped (the previous one overran) is a period in which the plant held the last command:
+    the system advances under it and nothing is recorded for it (``t`` shows the gap).
 
     ``step_time_us`` records the wall time of each ``controller.step`` call. Array
     observations and commands are recorded as ``obs`` and ``u``, and every field of
@@ -125,7 +134,17 @@ def run_closed_loop(
     """
     rec = recorder if recorder is not None else Recorder(n_steps)
     names: tuple[str, ...] | None = None
-    for k in range(n_steps):
+    u: Any = None
+    if pacer is not None:
+        pacer.start()
+    k = 0
+    while k < n_steps:
+        if pacer is not None:
+            for _ in range(pacer.wait()):
+                if k >= n_steps - 1 or u is None:
+                    break
+                system.advance(u)
+                k += 1
         obs = system.observe()
         values: dict[str, object] = dict(system.signals())
         t0 = time.perf_counter()
@@ -145,6 +164,9 @@ def run_closed_loop(
             values[name] = getattr(diag, name)
         rec.record(values)
         system.advance(u)
+        if pacer is not None:
+            pacer.done()
         if on_step is not None:
             on_step(k)
+        k += 1
     return rec
