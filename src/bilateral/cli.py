@@ -4,6 +4,7 @@
     bilateral run SCENARIO [--set a.b=v]... [--out DIR] [--seed N] [--no-plots] [--quiet]
     bilateral sweep CAMPAIGN|SCENARIO [--grid k=v1,v2]... [--seeds A..B] [--jobs N]
                     [--backend joblib|dask] [--scheduler ADDR] [--resume] [--collect KEY]... [--out DIR]
+    bilateral export RUN_DIR [--format mcap] [--out FILE]
     bilateral bench [NAME] [--json PATH]
 
 Exit codes: 0 success; 2 bad input (unknown scenario or key, wrong type,
@@ -305,6 +306,25 @@ def sweep(
     missing = [k for k in campaign.collect if run.rows and all(r["collected"].get(k) is None for r in run.rows)]
     if missing:
         _bad_input(InputError(f"--collect {missing[0]}", "no run's summary has a number or boolean at this path"))
+
+
+# ---------------------------------------------------------------- export
+@main.command()
+@click.argument("run_dir", type=click.Path(path_type=Path))
+@click.option("--format", "fmt", type=click.Choice(["mcap"]), default="mcap", show_default=True)
+@click.option("--out", "out_file", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Output file (default RUN_DIR/run.mcap).")  # fmt: skip
+def export(run_dir: Path, fmt: str, out_file: Path | None) -> None:
+    """Write a finished run's signals as a ROS 2 MCAP file (Foxglove, ros2 bag)."""
+    if importlib.util.find_spec("mcap_ros2") is None:
+        _bad_input(InputError("--format mcap", "needs the 'mcap' extra: pip install 'bilateral[mcap]'"))
+    from bilateral.export.mcap import export_mcap
+
+    try:
+        path, counts = export_mcap(run_dir, out_file)
+    except InputError as exc:
+        _bad_input(exc)
+    click.echo(f"written {path}: {sum(counts.values())} messages on {len(counts)} topics")
 
 
 # ---------------------------------------------------------------- benchmarks

@@ -1,0 +1,196 @@
+"""A run's recorded signals as a ROS 2 MCAP file (opens in Foxglove and ``ros2 bag``).
+
+Every trajectory ``NAME.npz`` of a run folder becomes a group of topics under ``/NAME``, with
+standard message types where the signal has a standard meaning:
+
+=====================================  ===========================  ===============================
+topic                                   type                         from
+=====================================  ===========================  ===============================
+``/NAME/leader/joint_states``          ``sensor_msgs/JointState``   1-DoF ``x_true[0:2]`` (effort
+                                                                    ``u[0]``), 3-DoF ``x_l, xd_l``
+``/NAME/follower/joint_states``        ``sensor_msgs/JointState``   1-DoF ``x_true[2:4]`` (effort
+                                                                    ``u[1]``), 3-DoF ``x_f, xd_f``
+``/NAME/leader/operator_wrench``       ``geometry_msgs/WrenchStamped``  ``f_h`` (1-DoF: ``force.x``)
+``/NAME/follower/environment_wrench``  ``geometry_msgs/WrenchStamped``  ``f_e``
+``/NAME/follower/environment_wrench_measured``  ``geometry_msgs/WrenchStamped``  ``f_e_meas``
+``/NAME/signals/SIGNAL``               ``std_msgs/Float64MultiArray``   every other numeric signal
+``/NAME/signals/SIGNAL``               ``std_msgs/String``          text signals (``status``, ``zone``)
+=====================================  ===========================  ===============================
+
+The 3-DoF "joints" are the task coordinates ``x, y, z`` of (4.21)-(4.22). Message times (log,
+publish and header stamps) are the simulated time ``t`` of each sample in nanoseconds. The
+file is written after the run, from the ``.npz`` files, never inside a control loop.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Iterator
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from bilateral.errors import InputError
+
+SEPARATOR = "=" * 80
+
+HEADER = "builtin_interfaces/Time stamp\nstring frame_id"
+TIME = "int32 sec\nuint32 nanosec"
+VECTOR3 = "float64 x\nfloat64 y\nfloat64 z"
+
+
+def _msgdef(main: str, *deps: tuple[str, str]) -> str:
+    parts = [main]
+    for name, text in deps:
+        parts.append(f"{SEPARATOR}\nMSG: {name}\n{text}")
+    return "\n".join(parts)
+
+
+MSGDEFS = {
+    "sensor_msgs/msg/JointState": _msgdef(
+        "std_msgs/Header header\nstring[] name\nfloat64[] position\nfloat64[] velocity\nfloat64[] effort",
+        ("std_msgs/Header", HEADER),
+        ("builtin_interfaces/Time", TIME),
+    ),
+    "geometry_msgs/msg/WrenchStamped": _msgdef(
+        "std_msgs/Header header\ngeometry_msgs/Wrench wrench",
+        ("std_msgs/Header", HEADER),
+        ("builtin_interfaces/Time", TIME),
+        ("geometry_msgs/Wrench", "geometry_msgs/Vector3 force\ngeometry_msgs/Vector3 torque"),
+        ("geometry_msgs/Vector3", VECTOR3),
+    ),
+    "std_msgs/msg/Float64MultiArray": _msgdef(
+        "std_msgs/MultiArrayLayout layout\nfloat64[] data",
+        ("std_msgs/MultiArrayLayout", "std_msgs/MultiArrayDimension[] dim\nuint32 data_offset"),
+        ("std_msgs/MultiArrayDimension", "string label\nuint32 size\nuint32 stride"),
+    ),
+    "std_msgs/msg/String": "string data",
+}
+"""ROS 2 message definitions (``ros2msg`` text, dependencies after the separator lines)."""
+
+WRENCHES = {
+    "f_h": "leader/operator_wrench",
+    "f_e": "follower/environment_wrench",
+    "f_e_meas": "follower/environment_wrench_measured",
+}
+
+
+def _stamp(t: float) -> dict[str, int]:
+    ns = int(round(t * 1e9))
+    return {"sec": ns // 1_000_000_000, "nanosec": ns % 1_000_000_000}
+
+
+def _header(t: float, frame: str) -> dict[str, Any]:
+    return {"stamp": _stamp(t), "frame_id": frame}
+
+
+def _joint_states(sig: dict[str, np.ndarray]) -> Iterator[tuple[str, Callable[[int, float], dict]]]:
+    """The leader's and follower's state as JointState builders, from whichever layout the run has."""
+    if "x_true" in sig and sig["x_true"].ndim == 2 and sig["x_true"].shape[1] == 4:
+        x, u = sig["x_true"], sig.get("u")
+        for j, role in enumerate(("leader", "follower")):
+
+            def build(k: int, t: float, j: int = j, role: str = role) -> dict:
+                effort = [float(u[k, j])] if u is not None else []
+                return {"header": _header(t, role), "name": ["joint"], "position": [float(x[k, 2 * j])],
+                        "velocity": [float(x[k, 2 * j + 1])], "effort": effort}  # fmt: skip
+
+            yield f"{role}/joint_states", build
+    for role, xs, vs in (("leader", "x_l", "xd_l"), ("follower", "x_f", "xd_f")):
+        if xs in sig and vs in sig:
+            x, v = sig[xs], sig[vs]
+            names = ["x", "y", "z"][: x.shape[1]] if x.ndim == 2 else ["x"]
+
+            def build(k: int, t: float, x=x, v=v, names=names, role=role) -> dict:
+                return {"header": _header(t, role), "name": names, "position": np.atleast_1d(x[k]).tolist(),
+                        "velocity": np.atleast_1d(v[k]).tolist(), "effort": []}  # fmt: skip
+
+            yield f"{role}/joint_states", build
+
+
+def _wrench(values: np.ndarray, frame: str) -> Callable[[int, float], dict]:
+    def build(k: int, t: float) -> dict:
+        f = np.zeros(3)
+        f[: np.size(values[k])] = np.ravel(values[k])[:3]
+        zero = {"x": 0.0, "y": 0.0, "z": 0.0}
+        return {"header": _header(t, frame), "wrench": {"force": dict(zip("xyz", f.tolist())), "torque": zero}}
+
+    return build
+
+
+def _array(values: np.ndarray) -> Callable[[int, float], dict]:
+    shape = values.shape[1:]
+    strides = [int(np.prod(shape[i:])) for i in range(len(shape))]
+    dims = [{"label": f"d{i}", "size": int(n), "stride": s} for i, (n, s) in enumerate(zip(shape, strides))]
+    flat = values.reshape(len(values), -1).astype(float)
+
+    def build(k: int, t: float) -> dict:
+        return {"layout": {"dim": dims, "data_offset": 0}, "data": flat[k].tolist()}
+
+    return build
+
+
+def topics_of(sig: dict[str, np.ndarray]) -> list[tuple[str, str, Callable[[int, float], dict]]]:
+    """``(topic suffix, message type, builder(k, t))`` for every signal group of one trajectory."""
+    out: list[tuple[str, str, Callable[[int, float], dict]]] = []
+    used = {"t", "x_true", "x_l", "xd_l", "x_f", "xd_f"}
+    for topic, build in _joint_states(sig):
+        out.append((topic, "sensor_msgs/msg/JointState", build))
+    for name, topic in WRENCHES.items():
+        if name in sig and sig[name].dtype.kind == "f":
+            out.append((topic, "geometry_msgs/msg/WrenchStamped", _wrench(sig[name], topic.split("/")[0])))
+            used.add(name)
+    for name in sorted(set(sig) - used):
+        v = sig[name]
+        if v.dtype.kind in "biuf":
+            out.append((f"signals/{name}", "std_msgs/msg/Float64MultiArray", _array(v)))
+        elif v.dtype.kind == "U":
+            out.append((f"signals/{name}", "std_msgs/msg/String", lambda k, t, v=v: {"data": str(v[k])}))
+    return out
+
+
+def load_trajectories(run_dir: Path) -> dict[str, dict[str, np.ndarray]]:
+    """Every ``.npz`` trajectory of a run folder (``meta`` left out), by name."""
+    run_dir = Path(run_dir)
+    if not run_dir.is_dir():
+        raise InputError("RUN_DIR", f"{run_dir} is not a folder")
+    found = sorted(run_dir.glob("*.npz"))
+    if not found:
+        raise InputError("RUN_DIR", f"no recorded trajectory (*.npz) in {run_dir}")
+    trajs = {}
+    for path in found:
+        with np.load(path, allow_pickle=False) as z:
+            sig = {k: z[k] for k in z.files if k != "meta"}
+        if "t" not in sig:
+            raise InputError("RUN_DIR", f"{path.name} has no time signal 't'")
+        trajs[path.stem] = sig
+    return trajs
+
+
+def export_mcap(run_dir: Path, out: Path | None = None) -> tuple[Path, dict[str, int]]:
+    """Write ``run_dir``'s trajectories to ``out`` (default ``run_dir/run.mcap``); return the path and
+    the number of messages per topic."""
+    from mcap_ros2.writer import Writer  # the optional extra, imported only here
+
+    trajs = load_trajectories(run_dir)
+    out = Path(out) if out is not None else Path(run_dir) / "run.mcap"
+    counts: dict[str, int] = {}
+    meta_path = Path(run_dir) / "summary.json"
+    with open(out, "wb") as f:
+        writer = Writer(f)
+        schemas = {name: writer.register_msgdef(name, text) for name, text in MSGDEFS.items()}
+        if meta_path.is_file():
+            summary = json.loads(meta_path.read_text())
+            keys = ("experiment", "seed", "library_version", "status")
+            writer.add_metadata("bilateral", {k: str(summary.get(k, "")) for k in keys})
+        for traj_name, sig in trajs.items():
+            t = sig["t"].astype(float)
+            for suffix, msg_type, build in topics_of(sig):
+                topic = f"/{traj_name}/{suffix}"
+                for k in range(len(t)):
+                    ns = int(round(t[k] * 1e9))
+                    writer.write_message(topic, schemas[msg_type], build(k, float(t[k])), ns, ns, k)
+                counts[topic] = len(t)
+        writer.finish()
+    return out, counts
