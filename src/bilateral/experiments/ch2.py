@@ -329,7 +329,7 @@ def _input_violation(trajs: list[Trajectory], u_max: float) -> float:
     return float(max(np.max(np.abs(t["u"])) for t in trajs) - u_max)
 
 
-def _loop_statistics(trajs: list[Trajectory], u_max: float) -> dict[str, Any]:
+def closed_loop_statistics(trajs: list[Trajectory], u_max: float) -> dict[str, Any]:
     steps = np.concatenate([t["step_time_us"] for t in trajs])
     return {
         "max_input_violation": _input_violation(trajs, u_max),
@@ -340,7 +340,7 @@ def _loop_statistics(trajs: list[Trajectory], u_max: float) -> dict[str, Any]:
     }
 
 
-def _moving_window(sc: Ch2Scenario, traj: Trajectory) -> np.ndarray:
+def moving_window(sc: Ch2Scenario, traj: Trajectory) -> np.ndarray:
     """Moving-window metric (figure 2.6(d)) over the scored part of ``traj``."""
     scored = traj.window(int(traj.meta["n_transient"]))
     window = int(round(sc.tuning.moving_window / sc.mpc.Ts))
@@ -381,7 +381,7 @@ def run_autotune(sc: Ch2Scenario, ctx: RunContext) -> None:
     x_ans, predicted, post = bo.answer()
     phi_gp = tun.weights(x_ans)
     vals = validate(ctx, setup, phi_gp)
-    mw = _moving_window(sc, vals[0].trajectory)
+    mw = moving_window(sc, vals[0].trajectory)
     window = int(round(tun.moving_window / sc.mpc.Ts))
     ctx.extras.update({"moving_window_metric": mw, "posterior": post})
     ctx.summary.update(_tuning_results(trials, bo, tun))
@@ -408,7 +408,7 @@ def run_autotune(sc: Ch2Scenario, ctx: RunContext) -> None:
                 "noise_variance": post.noise,
                 "log_marginal_likelihood": post.log_marginal_likelihood,
             },
-            **_loop_statistics(list(ctx.trajectories.values()), sc.mpc.u_max),
+            **closed_loop_statistics(list(ctx.trajectories.values()), sc.mpc.u_max),
         }
     )
 
@@ -447,8 +447,8 @@ def run_mpc(sc: Ch2Scenario, ctx: RunContext) -> None:
     # a single run follows the trial protocol, with the [run] durations
     res = run_trial(ctx, setup, phi, sc.run.duration, sc.run.transient, name="run", P=np.array(sc.mpc.P))
     ctx.reporter.advance("closed loop", metric=res.metric)
-    ctx.extras["moving_window_metric"] = _moving_window(sc, res.trajectory)
-    ctx.summary.update({"phi": phi.tolist(), "metric": res.metric, **_loop_statistics([res.trajectory], sc.mpc.u_max)})
+    ctx.extras["moving_window_metric"] = moving_window(sc, res.trajectory)
+    ctx.summary.update({"phi": phi.tolist(), "metric": res.metric, **closed_loop_statistics([res.trajectory], sc.mpc.u_max)})
 
 
 QUICK = (

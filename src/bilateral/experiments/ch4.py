@@ -347,7 +347,11 @@ def simulate(ctx: RunContext, sc: Ch4Scenario, enabled: bool, name: str) -> Ch4R
     s = setup(sc)
     ctrl = build_vic(sc, s, enabled)
     rec = ctx.closed_loop(name, s.system, ctrl, s.n, Recorder(s.n), on_step=progress(ctx, name))
-    traj = rec.trajectory({"filter": enabled})
+    return finish_run(ctx, sc, s, rec.trajectory({"filter": enabled}), name)
+
+
+def finish_run(ctx: RunContext, sc: Ch4Scenario, s: Setup, traj: Trajectory, name: str) -> Ch4Run:
+    """The passivity margin and the zone of every sample of a recorded run, saved as ``name``."""
     # with an energy tank the storage is V + T (integral passivity, section 5.2.4.2); a negative
     # level of the layer's tank is a debt, never counted as stored energy
     storage = traj["V"] + (np.maximum(traj["tank"], 0.0) if sc.passivity.tank else 0.0)
@@ -430,7 +434,7 @@ def run_vic(sc: Ch4Scenario, ctx: RunContext) -> None:
     ctx.reporter.start(len(runs) * (run_steps(sc) // PROGRESS_STEPS), "runs")
     out = {name: simulate(ctx, sc, enabled, name) for name, enabled in runs}
     main = out[runs[0][0]]
-    ctx.summary.update(_vic_results(sc, main))
+    ctx.summary.update(vic_results(sc, main))
     flag_generation(ctx, sc, ctx.summary, "the filtered run")
     if "unfiltered" in out:
         un = energy_metrics(out["unfiltered"].trajectory, out["unfiltered"].margin)
@@ -448,7 +452,7 @@ def spendable(sc: Ch4Scenario, tank: np.ndarray) -> np.ndarray:
     return tank if p.tank else np.zeros_like(tank)
 
 
-def _vic_results(sc: Ch4Scenario, run: Ch4Run) -> dict[str, Any]:
+def vic_results(sc: Ch4Scenario, run: Ch4Run) -> dict[str, Any]:
     """Energy balance, tracking, gain behaviour and timing of one chapter-4 run."""
     t = run.trajectory
     beta = t["beta"]

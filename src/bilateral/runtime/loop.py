@@ -25,6 +25,7 @@ from __future__ import annotations
 import gc
 import math
 import os
+import sys
 import time
 import warnings
 from collections.abc import Callable
@@ -55,7 +56,9 @@ class LoopSettings:
     ``period`` [s] (>= :data:`MIN_PERIOD_S`); ``priority``: the SCHED_FIFO priority (1-99, 0: do
     not ask); ``cpu``: pin the loop's thread to this CPU (-1: leave the affinity alone); ``gc``:
     ``"freeze"``, ``"disable"`` or ``"none"``; ``spin_us``: how long before each deadline the
-    sleep ends and the spin begins (0: sleep only); ``overrun``: ``"skip"`` or ``"late"``.
+    sleep ends and the spin begins (0: sleep only); ``overrun``: ``"skip"`` or ``"late"``;
+    ``switch_interval_us``: the interpreter's thread switch interval during the loop (how long a
+    spinning loop may keep another thread, such as a network callback, waiting; 0: leave it).
     """
 
     period: float = 0.001
@@ -64,6 +67,7 @@ class LoopSettings:
     gc: GcMode = "freeze"
     spin_us: float = 300.0
     overrun: OverrunPolicy = "skip"
+    switch_interval_us: float = 100.0
 
     def __post_init__(self) -> None:
         if not isinstance(self.period, int | float) or not math.isfinite(self.period) or self.period <= 0:
@@ -81,11 +85,12 @@ class LoopSettings:
         if self.overrun not in ("skip", "late"):
             raise InputError("overrun", f"must be 'skip' or 'late', got {self.overrun!r}")
         check_positive("spin_us", self.spin_us, allow_zero=True)
+        check_positive("switch_interval_us", self.switch_interval_us, allow_zero=True)
 
     @classmethod
     def plain(cls, period: float) -> LoopSettings:
         """The naive loop: ``time.sleep`` to each deadline, no priority, no spin, the collector on."""
-        return cls(period=period, priority=0, cpu=-1, gc="none", spin_us=0.0)
+        return cls(period=period, priority=0, cpu=-1, gc="none", spin_us=0.0, switch_interval_us=0.0)
 
 
 def distribution(values_us: np.ndarray, bins: int = 12) -> dict[str, Any]:
@@ -178,6 +183,10 @@ class Pacer:
             self._try("priority", self._set_priority)
         if s.cpu >= 0:
             self._try("cpu", self._set_affinity)
+        if s.switch_interval_us > 0:
+            old = sys.getswitchinterval()
+            sys.setswitchinterval(s.switch_interval_us * 1e-6)
+            self._restore.append(lambda: sys.setswitchinterval(old))
         if s.gc == "freeze":
             gc.collect()
             gc.freeze()

@@ -10,6 +10,10 @@ at the follower), is integrated as two extra states of the same RK4 scheme;
 Task coordinates are the robots' handle positions minus a fixed ``offset``
 (the robot base placement), so that both robots share the task frame of the
 environment, as (4.21)-(4.22) require.
+
+One site of a two-site run simulates one robot only (:meth:`TeleopSystem3DoF.only`): the other
+robot stays at rest where it was reset, its terms are those of that pose, and nothing enters
+through its port; the site takes the other robot's state from the link.
 """
 
 from __future__ import annotations
@@ -23,6 +27,7 @@ import numpy as np
 from bilateral.control.impedance.vic import VICCommand, VICObservation
 from bilateral.models.robot3dof import (
     RobotParams,
+    TaskSpaceTerms,
     handle_kinematics,
     inverse_kinematics,
     joint_acceleration,
@@ -54,6 +59,15 @@ class TeleopSystem3DoF:
         self.offset = np.asarray(offset, dtype=float)
         self.t = 0.0
         self.E_port = np.zeros(2)
+        self.active = (True, True)
+        self._frozen: dict[int, TaskSpaceTerms] = {}
+
+    def only(self, robot: str) -> None:
+        """Simulate only ``"leader"`` or ``"follower"`` (one site of a two-site run) from now on; the
+        other robot stays at rest where it is."""
+        if robot not in ("leader", "follower"):
+            raise ValueError(f"robot must be 'leader' or 'follower', got {robot!r}")
+        self.active = (robot == "leader", robot == "follower")
 
     @property
     def E_in(self) -> float:
@@ -69,7 +83,9 @@ class TeleopSystem3DoF:
         self.t = 0.0
         self.E_port = np.zeros(2)
         # load the compiled dynamics now, not inside the first timed control period
-        task_space_terms(self.leader, self.q_l, self.qd_l, coriolis_matrix=False)
+        L = task_space_terms(self.leader, self.q_l, self.qd_l, coriolis_matrix=False)
+        F = task_space_terms(self.follower, self.q_f, self.qd_f, coriolis_matrix=False)
+        self._frozen = {0: replace(L, x=L.x - self.offset), 1: replace(F, x=F.x - self.offset)}
 
     def _task(self, p: RobotParams, q: np.ndarray, qd: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         x, xd, J = handle_kinematics(p, q, qd)
@@ -85,19 +101,23 @@ class TeleopSystem3DoF:
     def _deriv(self, t, s, tau_l, tau_f):
         q_l, qd_l, q_f, qd_f = s[0:3], s[3:6], s[6:9], s[9:12]
         f_h, f_e, (xd_l, xd_f, J_l, J_f) = self.port_forces(t, q_l, qd_l, q_f, qd_f)
-        qdd_l = joint_acceleration(self.leader, q_l, qd_l, tau_l + J_l.T @ f_h)
-        qdd_f = joint_acceleration(self.follower, q_f, qd_f, tau_f + J_f.T @ f_e)
+        zero = np.zeros(3)
+        qdd_l = joint_acceleration(self.leader, q_l, qd_l, tau_l + J_l.T @ f_h) if self.active[0] else zero
+        qdd_f = joint_acceleration(self.follower, q_f, qd_f, tau_f + J_f.T @ f_e) if self.active[1] else zero
         return np.concatenate([qd_l, qdd_l, qd_f, qdd_f, [xd_l @ f_h, xd_f @ f_e]])
 
     def observe(self) -> VICObservation:
         """Task-space terms of both robots (what a controller computes from its models; their
         cost is recorded as ``dynamics_time_us``) and the measured environment force."""
         t0 = time.perf_counter()
-        L = task_space_terms(self.leader, self.q_l, self.qd_l, coriolis_matrix=False)
-        F = task_space_terms(self.follower, self.q_f, self.qd_f, coriolis_matrix=False)
+        L, F = self._frozen[0], self._frozen[1]
+        if self.active[0]:
+            L = task_space_terms(self.leader, self.q_l, self.qd_l, coriolis_matrix=False)
+            L = replace(L, x=L.x - self.offset)
+        if self.active[1]:
+            F = task_space_terms(self.follower, self.q_f, self.qd_f, coriolis_matrix=False)
+            F = replace(F, x=F.x - self.offset)
         self._dynamics_us = (time.perf_counter() - t0) * 1e6
-        L = replace(L, x=L.x - self.offset)
-        F = replace(F, x=F.x - self.offset)
         self._f_h, self._f_e, _ = self.port_forces(self.t, self.q_l, self.qd_l, self.q_f, self.qd_f)
         self._obs = VICObservation(L, F, self._f_e.copy(), self.t)
         return self._obs

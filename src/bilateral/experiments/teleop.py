@@ -1,0 +1,392 @@
+"""Two sites: the leader device at one, the follower device and the controller at the other.
+
+``bilateral teleop SCENARIO`` runs a scenario as a teleoperator does: the leader site serves the
+leader device (and its operator), the follower site serves the follower device and runs the
+controller, as in the thesis' set-ups where the controller closes the loop around the follower.
+Each period the leader site publishes its measured state; the follower site merges the newest
+leader state it has with its own measurement, runs the controller and publishes the leader's
+command; the leader site applies the newest command it has. The link is anything with the
+interface of :class:`~bilateral.channel.Channel`: a :class:`~bilateral.runtime.link.ZenohLink`
+between two processes or machines, or a simulated channel.
+
+A site's plant is the scenario's simulated system with only its own robot live (the chapter-2
+robots are uncoupled but through the controller; the chapter-4 system simulates one robot per
+site, :meth:`~bilateral.sim.teleop3dof.TeleopSystem3DoF.only`). What the follower site records
+of the leader is what arrived from it.
+
+Safe states. Before the first command, after a stop and when the peer has been silent for
+``peer_timeout_s``, the leader device gets its safe command (no force at the handle: zero for
+the 1-DoF device, gravity compensation only for the 3-DoF arm); a follower site whose leader
+went silent commands the same to its device and ends the run, saying so.
+
+The follower site's ``summary.json`` is the offline one (same metrics, same keys) plus ``loop``
+(the follower site's timing), ``leader_site`` (the leader site's ``loop`` and counts) and
+``link {latency_us, n_lost, n_late, n_refused, leader_to_follower, follower_to_leader}``.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from bilateral.control.impedance.vic import VICCommand, VICObservation
+from bilateral.errors import BilateralError, InputError
+from bilateral.experiments import ch2, ch4
+from bilateral.experiments.config import LoadedScenario
+from bilateral.experiments.driver import Plotter, RunContext, RunOutcome, run_to_dir
+from bilateral.experiments.result import Reporter
+from bilateral.models.robot3dof import TaskSpaceTerms
+from bilateral.runtime.link import LinkSettings, ZenohLink
+from bilateral.runtime.loop import LoopSettings, RealtimeLoop
+from bilateral.runtime.wire import Kind
+from bilateral.sim.metrics import transparency_metric
+from bilateral.sim.simulator import Recorder, System, Trajectory
+
+Payload = dict[str, np.ndarray]
+
+
+class PeerLost(BilateralError):
+    """The other site went silent during the run."""
+
+
+class Link(Protocol):
+    """What a site needs of its link (a :class:`ZenohLink`, or a simulated channel pair)."""
+
+    def send(self, t: float, payload: Any, kind: Kind = ...) -> None: ...
+
+    def receive(self, t: float) -> Any: ...
+
+    def silent_for(self) -> float: ...
+
+
+# ====================================================================== what crosses the link
+class SiteSplit(Protocol):
+    """How one experiment is cut into a leader site and a follower site."""
+
+    name: str  # the trajectory name the offline run uses (so the same figures apply)
+    Ts: float
+    n_periods: int
+    system: Any  # this site's plant (only its robot live)
+    controller: Any  # the follower site's controller
+
+    def leader_state(self, obs: Any, signals: dict[str, Any]) -> Payload: ...
+
+    def merge(self, obs: Any, leader: Payload) -> Any: ...
+
+    def merge_signals(self, signals: dict[str, Any], leader: Payload) -> dict[str, Any]: ...
+
+    def leader_command(self, u: Any) -> Payload: ...
+
+    def apply_leader(self, command: Payload) -> Any: ...
+
+    def safe_leader(self, obs: Any) -> Any: ...
+
+    def follower_command(self, u: Any) -> Any: ...
+
+    def safe_follower(self, obs: Any) -> Any: ...
+
+    def results(self, ctx: RunContext, traj: Trajectory) -> None: ...
+
+
+class Ch2Sites:
+    """``ch2-mpc`` on two sites: ``obs = [x_l, xd_l, x_f, xd_f, f_h]``, ``u = [f_l, f_f]`` (2.3)."""
+
+    name = "run"
+    LEADER = [0, 1, 4]
+
+    def __init__(self, sc: ch2.Ch2Scenario) -> None:
+        self.sc = sc
+        setup = ch2.build(sc)
+        setup.system.reset()
+        setup.system.set_operator(setup.operator.draw(setup.rng_operator))
+        phi = np.array(sc.mpc.Q + sc.mpc.R, dtype=float)
+        setup.controller.set_weights(phi[:3], phi[3:], np.array(sc.mpc.P))
+        self.phi = phi
+        self.system, self.controller, self.Ts = setup.system, setup.controller, sc.mpc.Ts
+        reset = sc.tuning.between_trials == "reset"
+        self.n_transient = 0 if reset else int(round(sc.run.transient / self.Ts))
+        self.n_periods = self.n_transient + int(round(sc.run.duration / self.Ts))
+
+    def leader_state(self, obs: np.ndarray, signals: dict[str, Any]) -> Payload:
+        x = signals["x_true"]
+        return {"meas": obs[self.LEADER], "true": np.array([x[0], x[1], signals["f_h"]])}
+
+    def merge(self, obs: np.ndarray, leader: Payload) -> np.ndarray:
+        out = obs.copy()
+        out[self.LEADER] = leader["meas"]
+        return out
+
+    def merge_signals(self, signals: dict[str, Any], leader: Payload) -> dict[str, Any]:
+        x = np.array(signals["x_true"], dtype=float)
+        x[:2] = leader["true"][:2]
+        return dict(signals, x_true=x, f_h=float(leader["true"][2]))
+
+    def leader_command(self, u: np.ndarray) -> Payload:
+        return {"u_l": u[:1]}
+
+    def apply_leader(self, command: Payload) -> np.ndarray:
+        return np.array([float(command["u_l"][0]), 0.0])
+
+    def safe_leader(self, obs: Any) -> np.ndarray:
+        return np.zeros(2)
+
+    def follower_command(self, u: np.ndarray) -> np.ndarray:
+        return np.array([0.0, float(u[1])])
+
+    safe_follower = safe_leader
+
+    def results(self, ctx: RunContext, traj: Trajectory) -> None:
+        sc, tun = self.sc, self.sc.tuning
+        traj = ctx.record(self.name, Trajectory(traj.signals, {"n_transient": self.n_transient}))
+        scored = traj.window(self.n_transient)
+        metric = transparency_metric(ch2.performance_signals(scored), tun.W_M, tun.metric_cap)
+        ctx.extras["moving_window_metric"] = ch2.moving_window(sc, traj)
+        ctx.summary.update(
+            {"phi": self.phi.tolist(), "metric": metric, **ch2.closed_loop_statistics([traj], sc.mpc.u_max)}
+        )
+
+
+TERMS = ("x", "xd", "H", "Cxd", "g", "J", "H_q", "g_q", "D", "q", "qd", "B")
+
+
+class Ch4Sites:
+    """``ch4-vic`` on two sites: the leader's task-space terms (appendix A) travel with its state,
+    so that the follower site's VIC (4.5)-(4.8) and its storage (4.11) see the leader as measured."""
+
+    name = "filtered"
+
+    def __init__(self, sc: ch4.Ch4Scenario, robot: str) -> None:
+        self.sc = sc
+        self.setup = ch4.setup(sc)
+        self.system = self.setup.system
+        self.system.only(robot)
+        self.controller = ch4.build_vic(sc, self.setup, sc.passivity.enabled)
+        self.Ts, self.n_periods = sc.sim.Ts, self.setup.n
+
+    def leader_state(self, obs: VICObservation, signals: dict[str, Any]) -> Payload:
+        L = obs.leader
+        out: Payload = {k: np.asarray(getattr(L, k)) for k in TERMS}
+        out.update(U=np.array(L.U), f_h=np.asarray(signals["f_h"]), E=np.array(signals["E_leader"]))
+        return out
+
+    def merge(self, obs: VICObservation, leader: Payload) -> VICObservation:
+        terms = {k: leader[k] for k in TERMS}
+        L = TaskSpaceTerms(C=None, U=float(leader["U"]), **terms)
+        return VICObservation(L, obs.follower, obs.f_e, obs.t)
+
+    def merge_signals(self, signals: dict[str, Any], leader: Payload) -> dict[str, Any]:
+        E_l = float(leader["E"])
+        return dict(signals, x_l=leader["x"], xd_l=leader["xd"], f_h=leader["f_h"], E_leader=E_l,
+                    E_in=E_l + float(signals["E_follower"]))  # fmt: skip
+
+    def leader_command(self, u: VICCommand) -> Payload:
+        return {"f_l": u.f_l, "tau_l": u.tau_l}
+
+    def apply_leader(self, command: Payload) -> VICCommand:
+        z = np.zeros(3)
+        return VICCommand(command["f_l"], z, command["tau_l"], z)
+
+    def safe_leader(self, obs: VICObservation) -> VICCommand:
+        z = np.zeros(3)
+        return VICCommand(z, z, obs.leader.g_q.copy(), z)  # the arm's weight only: no force at the handle
+
+    def follower_command(self, u: VICCommand) -> VICCommand:
+        z = np.zeros(3)
+        return VICCommand(z, u.f_f, z, u.tau_f)
+
+    def safe_follower(self, obs: VICObservation) -> VICCommand:
+        z = np.zeros(3)
+        return VICCommand(z, z, z, obs.follower.g_q.copy())
+
+    def results(self, ctx: RunContext, traj: Trajectory) -> None:
+        run = ch4.finish_run(ctx, self.sc, self.setup, traj, self.name)
+        ctx.summary.update(ch4.vic_results(self.sc, run))
+        ch4.flag_generation(ctx, self.sc, ctx.summary, "the follower site's run")
+
+
+def make_split(experiment: str, scenario: Any, robot: str) -> SiteSplit:
+    """The split of a registered experiment for one site (``robot``: which robot lives there)."""
+    if experiment == ch2.MPC.name:
+        return Ch2Sites(scenario)
+    if experiment == ch4.VIC.name:
+        return Ch4Sites(scenario, robot)
+    raise InputError(
+        "scenario", f"experiment {experiment!r} has no two-site mode (teleop runs {ch2.MPC.name}, {ch4.VIC.name})"
+    )
+
+
+# ====================================================================== the follower site
+class FollowerSite:
+    """The follower site as the closed loop sees it: its own plant, the leader from the link."""
+
+    def __init__(self, split: SiteSplit, link: Link, first: Payload, peer_timeout_s: float) -> None:
+        self.split, self.link, self.peer_timeout = split, link, peer_timeout_s
+        self.system: System = split.system
+        self.Ts = split.Ts
+        self.leader, self.leader_seq = first, -1
+        self._obs: Any = None
+
+    @property
+    def t(self) -> float:
+        return self.system.t
+
+    def observe(self) -> Any:
+        pkt = self.link.receive(self.system.t)
+        if pkt is not None:
+            self.leader, self.leader_seq = pkt.payload, pkt.seq
+        elif self.link.silent_for() > self.peer_timeout:
+            self.stop()
+            raise PeerLost(
+                f"the leader site has been silent for {self.link.silent_for():.3g} s at t = {self.system.t:.3f} s; "
+                "the follower device was stopped (no force at its handle)"
+            )
+        self._obs = self.system.observe()
+        return self.split.merge(self._obs, self.leader)
+
+    def advance(self, u: Any) -> None:
+        self.link.send(self.system.t, self.split.leader_command(u), Kind.COMMAND)
+        self.system.advance(self.split.follower_command(u))
+
+    def signals(self) -> dict[str, Any]:
+        sig = self.split.merge_signals(dict(self.system.signals()), self.leader)
+        sig["leader_seq"] = self.leader_seq
+        return sig
+
+    def stop(self) -> None:
+        """Zero force at the follower's handle, and tell the leader site to stop."""
+        if self._obs is not None:
+            self.system.advance(self.split.safe_follower(self._obs))
+        for _ in range(3):
+            self.link.send(self.system.t, {}, Kind.STOP)
+
+
+def link_summary(link: ZenohLink, report: dict[str, Any] | None) -> dict[str, Any]:
+    """``link``: both directions, each direction's loss counted against what its sender sent."""
+    link.receive(link.stats.last_seq)  # count what arrived while the run was closing
+    peer = (report or {}).get("link", {})
+    l2f = link.stats.received(peer_sent=peer.get("n_sent"))
+    f2l = dict(peer.get("received", {}))
+    if f2l:
+        f2l["n_sent"] = link.stats.n_sent
+        f2l["n_lost"] = max(0, link.stats.n_sent - int(f2l["n_received"]))
+    return {
+        "latency_us": l2f["latency_us"],
+        "n_lost": l2f["n_lost"] + int(f2l.get("n_lost", 0)),
+        "n_late": l2f["n_late"] + int(f2l.get("n_late", 0)),
+        "n_refused": l2f["n_refused"] + int(f2l.get("n_refused", 0)),
+        "leader_to_follower": l2f,
+        "follower_to_leader": f2l,
+    }
+
+
+def follower_run(settings: LinkSettings):
+    """The follower site as an experiment function (``ctx`` paces it when run in real time)."""
+
+    def run(sc: Any, ctx: RunContext) -> None:
+        split = make_split(ctx.experiment.name, sc, "follower")
+        link = ZenohLink(settings, "follower", split.Ts)
+        try:
+            ctx.reporter.start(1, "follower site: waiting for the leader site")
+            first = link.wait_for_peer(settings.start_timeout_s)
+            link.begin()
+            site = FollowerSite(split, link, first.payload, settings.peer_timeout_s)
+            rec = Recorder(split.n_periods)
+            try:
+                ctx.closed_loop(split.name, site, split.controller, split.n_periods, rec)
+            finally:
+                site.stop()
+                report = link.wait_for_report(5.0)
+                ctx.summary["leader_site"] = report if report is not None else {"error": "no report arrived"}
+                ctx.summary["link"] = link_summary(link, report)
+            split.results(ctx, rec.trajectory())
+            ctx.reporter.advance("follower site done")
+        finally:
+            link.close()
+
+    return run
+
+
+def run_follower_site(
+    loaded: LoadedScenario,
+    out_dir: Path,
+    settings: LinkSettings,
+    pacing: LoopSettings,
+    reporter: Reporter | None = None,
+    plotter: Plotter | None = None,
+) -> RunOutcome:
+    """The follower site of ``bilateral teleop``: writes ``summary.json`` into ``out_dir``."""
+    make_split(loaded.experiment.name, loaded.scenario, "follower")  # refuse early what has no split
+    experiment = replace(loaded.experiment, run=follower_run(settings), realtime=True)
+    return run_to_dir(replace(loaded, experiment=experiment), out_dir, reporter, plotter, realtime=pacing)
+
+
+# ====================================================================== the leader site
+@dataclass
+class LeaderCounts:
+    n_periods_waiting: int = 0  # before the first command
+    n_periods_commanded: int = 0
+    n_periods_held: int = 0  # no new command this period: the last one held
+    stopped_by: str = ""
+
+
+def run_leader_site(
+    loaded: LoadedScenario, settings: LinkSettings, pacing: LoopSettings, out_dir: Path | None = None
+) -> dict[str, Any]:
+    """The leader site of ``bilateral teleop``: serve the leader device until the follower site
+    stops the run (or goes silent); send the follower site this site's report and return it."""
+    split = make_split(loaded.experiment.name, loaded.scenario, "leader")
+    system = split.system
+    link = ZenohLink(settings, "leader", split.Ts)
+    counts = LeaderCounts()
+    state: dict[str, Any] = {"cmd": None, "obs": None, "started": False}
+    limit = int(round(settings.start_timeout_s / split.Ts))
+
+    def step(k: int) -> bool:
+        obs = system.observe()
+        state["obs"] = obs
+        link.send(system.t, split.leader_state(obs, dict(system.signals())))
+        pkt = link.receive(system.t)
+        if link.stopped:
+            counts.stopped_by = "follower site"
+            return False
+        if pkt is not None:
+            if not state["started"]:
+                link.begin()
+            state["cmd"], state["started"] = split.apply_leader(pkt.payload), True
+            counts.n_periods_commanded += 1
+        elif not state["started"]:
+            counts.n_periods_waiting += 1
+            if counts.n_periods_waiting > limit:
+                counts.stopped_by = "no command from the follower site"
+                return False
+            return True  # the device holds still, the simulated world waits for the controller
+        elif link.silent_for() > settings.peer_timeout_s:
+            counts.stopped_by = f"follower site silent for {link.silent_for():.3g} s"
+            return False
+        else:
+            counts.n_periods_held += 1
+        system.advance(state["cmd"])
+        return True
+
+    try:
+        stats = RealtimeLoop(replace(pacing, period=split.Ts), step).run(10**9)
+        if state["obs"] is not None:
+            system.advance(split.safe_leader(state["obs"]))  # the device left without force
+        report = {
+            "loop": stats.summary(),
+            "link": {"n_sent": link.stats.n_sent, "received": link.stats.received()},
+            "counts": vars(counts),
+            "stopped_by": counts.stopped_by,
+        }
+        for _ in range(3):
+            link.send(system.t, report, Kind.REPORT)
+    finally:
+        link.close()
+    if out_dir is not None:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        (out_dir / "leader_site.json").write_text(json.dumps(report, indent=2))
+    return report
