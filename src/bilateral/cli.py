@@ -326,8 +326,13 @@ def _free_port() -> int:
 @click.option("--seed", type=int, default=None, help="Root seed of every random choice.")
 @click.option("--no-plots", is_flag=True, help="Skip the PNG figures.")
 @click.option("--quiet", is_flag=True, help="No progress bar or tables.")
-@click.option("--role", type=click.Choice(["both", "leader", "follower"]), default="both", show_default=True,
-              help="both: the two sites as two processes on this machine; leader/follower: one site here.")
+@click.option(
+    "--role",
+    type=click.Choice(["both", "leader", "follower"]),
+    default="both",
+    show_default=True,
+    help="both: the two sites as two processes on this machine; leader/follower: one site here.",
+)
 @click.option("--listen", multiple=True, metavar="ENDPOINT", help="Zenoh endpoint to listen on (tcp/HOST:PORT).")
 @click.option("--connect", multiple=True, metavar="ENDPOINT", help="Zenoh endpoint of the other site.")
 @click.option("--session", default=None, help="Session id both sites share (required with --role leader/follower).")
@@ -340,6 +345,7 @@ def _free_port() -> int:
 @click.option("--insecure", is_flag=True, help="Allow an unauthenticated endpoint beyond localhost.")
 @click.option("--priority", type=int, default=80, show_default=True, help="SCHED_FIFO priority (0: normal).")
 @click.option("--peer-timeout", type=float, default=0.5, show_default=True, help="Silence [s] that ends the run.")
+@click.option("--start-timeout", type=float, default=15.0, show_default=True, help="Wait [s] for the other site.")
 def teleop(
     scenario: str,
     overrides: tuple[str, ...],
@@ -360,6 +366,7 @@ def teleop(
     insecure: bool,
     priority: int,
     peer_timeout: float,
+    start_timeout: float,
 ) -> None:
     """Run SCENARIO on two sites connected through Zenoh (real time, both sites' loops reported)."""
     import dataclasses
@@ -386,7 +393,7 @@ def teleop(
             session=session or secrets.token_hex(8),
             user=user, password=password, credentials_file=credentials,
             tls_root_ca=tls_root_ca, tls_certificate=tls_cert, tls_private_key=tls_key,
-            insecure=insecure, peer_timeout_s=peer_timeout,
+            insecure=insecure, peer_timeout_s=peer_timeout, start_timeout_s=start_timeout,
         )  # fmt: skip
         pacing = LoopSettings(priority=priority)
     except InputError as exc:
@@ -405,7 +412,7 @@ def teleop(
     if role == "both":
         args = [sys.executable, "-m", "bilateral.cli", "teleop", scenario, "--role", "leader", "--quiet",
                 "--session", settings.session, "--out", str(out_dir / "leader_site"), "--priority", str(priority),
-                "--peer-timeout", str(peer_timeout)]  # fmt: skip
+                "--peer-timeout", str(peer_timeout), "--start-timeout", str(start_timeout)]  # fmt: skip
         args += [f"--connect={ep}" for ep in settings.listen] + [f"--set={o}" for o in overrides]
         if seed is not None:
             args += ["--seed", str(seed)]

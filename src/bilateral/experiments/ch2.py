@@ -448,7 +448,9 @@ def run_mpc(sc: Ch2Scenario, ctx: RunContext) -> None:
     res = run_trial(ctx, setup, phi, sc.run.duration, sc.run.transient, name="run", P=np.array(sc.mpc.P))
     ctx.reporter.advance("closed loop", metric=res.metric)
     ctx.extras["moving_window_metric"] = moving_window(sc, res.trajectory)
-    ctx.summary.update({"phi": phi.tolist(), "metric": res.metric, **closed_loop_statistics([res.trajectory], sc.mpc.u_max)})
+    ctx.summary.update(
+        {"phi": phi.tolist(), "metric": res.metric, **closed_loop_statistics([res.trajectory], sc.mpc.u_max)}
+    )
 
 
 QUICK = (

@@ -123,12 +123,13 @@ class RunContext:
         n_steps: int,
         recorder: Recorder | None = None,
         on_step: Callable[[int], None] | None = None,
+        phase_ns: int | None = None,
     ) -> Recorder:
         """:func:`~bilateral.sim.simulator.run_closed_loop`; a library error inside it saves what was
-        recorded as ``name`` and ends the run (exit 1)."""
+        recorded as ``name`` and ends the run (exit 1). ``phase_ns``: see ``run_closed_loop``."""
         rec = recorder if recorder is not None else Recorder(n_steps)
         try:
-            return run_closed_loop(system, controller, n_steps, rec, on_step, self._pacer_for(system))
+            return run_closed_loop(system, controller, n_steps, rec, on_step, self._pacer_for(system), phase_ns)
         except BilateralError as exc:
             self.record(name, rec.trajectory())
             raise ExperimentFailure(f"{name}: {exc}") from exc

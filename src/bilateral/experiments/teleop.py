@@ -27,6 +27,7 @@ The follower site's ``summary.json`` is the offline one (same metrics, same keys
 from __future__ import annotations
 
 import json
+import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any, Protocol
@@ -54,13 +55,19 @@ class PeerLost(BilateralError):
 
 
 class Link(Protocol):
-    """What a site needs of its link (a :class:`ZenohLink`, or a simulated channel pair)."""
+    """What a site needs of its link: a :class:`~bilateral.runtime.link.ZenohLink`, or a
+    :class:`~bilateral.runtime.link.SimulatedLink` over the seeded channels of
+    :mod:`bilateral.channel`."""
 
-    def send(self, t: float, payload: Any, kind: Kind = ...) -> None: ...
+    stopped: bool
+
+    def send(self, t: float, payload: Any, kind: Kind = ...) -> int: ...
 
     def receive(self, t: float) -> Any: ...
 
     def silent_for(self) -> float: ...
+
+    def begin(self) -> None: ...
 
 
 # ====================================================================== what crosses the link
@@ -229,12 +236,20 @@ class FollowerSite:
         self.Ts = split.Ts
         self.leader, self.leader_seq = first, -1
         self._obs: Any = None
+        self._begun = False
 
     @property
     def t(self) -> float:
         return self.system.t
 
+    @t.setter
+    def t(self, value: float) -> None:
+        self.system.t = value
+
     def observe(self) -> Any:
+        if not self._begun:  # the paced loop has started: latencies count from here
+            self.link.begin()
+            self._begun = True
         pkt = self.link.receive(self.system.t)
         if pkt is not None:
             self.leader, self.leader_seq = pkt.payload, pkt.seq
@@ -248,7 +263,9 @@ class FollowerSite:
         return self.split.merge(self._obs, self.leader)
 
     def advance(self, u: Any) -> None:
-        self.link.send(self.system.t, self.split.leader_command(u), Kind.COMMAND)
+        command = self.split.leader_command(u)
+        command["answers"] = np.array(float(self.leader_seq))  # the leader state this command answers
+        self.link.send(self.system.t, command, Kind.COMMAND)
         self.system.advance(self.split.follower_command(u))
 
     def signals(self) -> dict[str, Any]:
@@ -272,7 +289,7 @@ def link_summary(link: ZenohLink, report: dict[str, Any] | None) -> dict[str, An
     f2l = dict(peer.get("received", {}))
     if f2l:
         f2l["n_sent"] = link.stats.n_sent
-        f2l["n_lost"] = max(0, link.stats.n_sent - int(f2l["n_received"]))
+        f2l["n_lost"] = max(0, link.stats.n_sent - int(f2l["n_before_run"]) - int(f2l["n_received"]))
     return {
         "latency_us": l2f["latency_us"],
         "n_lost": l2f["n_lost"] + int(f2l.get("n_lost", 0)),
@@ -292,11 +309,11 @@ def follower_run(settings: LinkSettings):
         try:
             ctx.reporter.start(1, "follower site: waiting for the leader site")
             first = link.wait_for_peer(settings.start_timeout_s)
-            link.begin()
             site = FollowerSite(split, link, first.payload, settings.peer_timeout_s)
             rec = Recorder(split.n_periods)
+            link.receive(0.0)  # the newest state: the follower's periods begin just after the leader's arrive
             try:
-                ctx.closed_loop(split.name, site, split.controller, split.n_periods, rec)
+                ctx.closed_loop(split.name, site, split.controller, split.n_periods, rec, phase_ns=link.phase_ns())
             finally:
                 site.stop()
                 report = link.wait_for_report(5.0)
@@ -327,10 +344,69 @@ def run_follower_site(
 # ====================================================================== the leader site
 @dataclass
 class LeaderCounts:
-    n_periods_waiting: int = 0  # before the first command
+    """Periods of the leader site: before the first command (the device held still, the simulated
+    world not started), with a new command (of which: the one that answered this period's state,
+    within ``command_wait``), with the last command held (none new arrived)."""
+
+    n_periods_waiting: int = 0
     n_periods_commanded: int = 0
-    n_periods_held: int = 0  # no new command this period: the last one held
+    n_periods_answered: int = 0  # the command applied answered this period's state (one round trip)
+    n_periods_held: int = 0
     stopped_by: str = ""
+
+
+class LeaderSite:
+    """One period of the leader site per :meth:`step`: publish the state, apply the newest command."""
+
+    def __init__(self, split: SiteSplit, link: Link, settings: LinkSettings) -> None:
+        self.split, self.link, self.settings = split, link, settings
+        self.system = split.system
+        self.counts = LeaderCounts()
+        self.cmd: Any = None
+        self.obs: Any = None
+        self.started = False
+        self._limit = int(round(settings.start_timeout_s / split.Ts))
+        self._wait_ns = int(settings.command_wait * split.Ts * 1e9)
+
+    def step(self, k: int = 0) -> bool:
+        """Serve one period; False when the run is over (``counts.stopped_by`` says why)."""
+        system, link, counts = self.system, self.link, self.counts
+        self.obs = system.observe()
+        seq = link.send(system.t, self.split.leader_state(self.obs, dict(system.signals())))
+        pkt = link.receive(system.t)
+        if self.started and self._wait_ns > 0:  # wait (a while) for the command that answers this state
+            end = time.perf_counter_ns() + self._wait_ns
+            while not link.stopped and (pkt is None or pkt.payload["answers"] < seq) and time.perf_counter_ns() < end:
+                time.sleep(20e-6)
+                pkt = link.receive(system.t) or pkt
+            if pkt is not None and pkt.payload["answers"] >= seq:
+                counts.n_periods_answered += 1
+        if link.stopped:
+            counts.stopped_by = "follower site"
+            return False
+        if pkt is not None:
+            if not self.started:
+                link.begin()
+            self.cmd, self.started = self.split.apply_leader(pkt.payload), True
+            counts.n_periods_commanded += 1
+        elif not self.started:
+            counts.n_periods_waiting += 1
+            if counts.n_periods_waiting > self._limit:
+                counts.stopped_by = "no command from the follower site"
+                return False
+            return True  # the device holds still, the simulated world waits for the controller
+        elif link.silent_for() > self.settings.peer_timeout_s:
+            counts.stopped_by = f"follower site silent for {link.silent_for():.3g} s"
+            return False
+        else:
+            counts.n_periods_held += 1
+        system.advance(self.cmd)
+        return True
+
+    def stop(self) -> None:
+        """Leave the device without force at its handle."""
+        if self.obs is not None:
+            self.system.advance(self.split.safe_leader(self.obs))
 
 
 def run_leader_site(
@@ -339,51 +415,19 @@ def run_leader_site(
     """The leader site of ``bilateral teleop``: serve the leader device until the follower site
     stops the run (or goes silent); send the follower site this site's report and return it."""
     split = make_split(loaded.experiment.name, loaded.scenario, "leader")
-    system = split.system
     link = ZenohLink(settings, "leader", split.Ts)
-    counts = LeaderCounts()
-    state: dict[str, Any] = {"cmd": None, "obs": None, "started": False}
-    limit = int(round(settings.start_timeout_s / split.Ts))
-
-    def step(k: int) -> bool:
-        obs = system.observe()
-        state["obs"] = obs
-        link.send(system.t, split.leader_state(obs, dict(system.signals())))
-        pkt = link.receive(system.t)
-        if link.stopped:
-            counts.stopped_by = "follower site"
-            return False
-        if pkt is not None:
-            if not state["started"]:
-                link.begin()
-            state["cmd"], state["started"] = split.apply_leader(pkt.payload), True
-            counts.n_periods_commanded += 1
-        elif not state["started"]:
-            counts.n_periods_waiting += 1
-            if counts.n_periods_waiting > limit:
-                counts.stopped_by = "no command from the follower site"
-                return False
-            return True  # the device holds still, the simulated world waits for the controller
-        elif link.silent_for() > settings.peer_timeout_s:
-            counts.stopped_by = f"follower site silent for {link.silent_for():.3g} s"
-            return False
-        else:
-            counts.n_periods_held += 1
-        system.advance(state["cmd"])
-        return True
-
+    site = LeaderSite(split, link, settings)
     try:
-        stats = RealtimeLoop(replace(pacing, period=split.Ts), step).run(10**9)
-        if state["obs"] is not None:
-            system.advance(split.safe_leader(state["obs"]))  # the device left without force
+        stats = RealtimeLoop(replace(pacing, period=split.Ts), site.step).run(10**9)
+        site.stop()
         report = {
             "loop": stats.summary(),
             "link": {"n_sent": link.stats.n_sent, "received": link.stats.received()},
-            "counts": vars(counts),
-            "stopped_by": counts.stopped_by,
+            "counts": vars(site.counts),
+            "stopped_by": site.counts.stopped_by,
         }
         for _ in range(3):
-            link.send(system.t, report, Kind.REPORT)
+            link.send(split.system.t, report, Kind.REPORT)
     finally:
         link.close()
     if out_dir is not None:

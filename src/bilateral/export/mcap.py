@@ -102,11 +102,11 @@ def _joint_states(sig: dict[str, np.ndarray]) -> Iterator[tuple[str, Callable[[i
             x, v = sig[xs], sig[vs]
             names = ["x", "y", "z"][: x.shape[1]] if x.ndim == 2 else ["x"]
 
-            def build(k: int, t: float, x=x, v=v, names=names, role=role) -> dict:
+            def build_task(k: int, t: float, x=x, v=v, names=names, role=role) -> dict:
                 return {"header": _header(t, role), "name": names, "position": np.atleast_1d(x[k]).tolist(),
                         "velocity": np.atleast_1d(v[k]).tolist(), "effort": []}  # fmt: skip
 
-            yield f"{role}/joint_states", build
+            yield f"{role}/joint_states", build_task
 
 
 def _wrench(values: np.ndarray, frame: str) -> Callable[[int, float], dict]:
@@ -131,6 +131,13 @@ def _array(values: np.ndarray) -> Callable[[int, float], dict]:
     return build
 
 
+def _text(values: np.ndarray) -> Callable[[int, float], dict]:
+    def build(k: int, t: float) -> dict:
+        return {"data": str(values[k])}
+
+    return build
+
+
 def topics_of(sig: dict[str, np.ndarray]) -> list[tuple[str, str, Callable[[int, float], dict]]]:
     """``(topic suffix, message type, builder(k, t))`` for every signal group of one trajectory."""
     out: list[tuple[str, str, Callable[[int, float], dict]]] = []
@@ -146,7 +153,7 @@ def topics_of(sig: dict[str, np.ndarray]) -> list[tuple[str, str, Callable[[int,
         if v.dtype.kind in "biuf":
             out.append((f"signals/{name}", "std_msgs/msg/Float64MultiArray", _array(v)))
         elif v.dtype.kind == "U":
-            out.append((f"signals/{name}", "std_msgs/msg/String", lambda k, t, v=v: {"data": str(v[k])}))
+            out.append((f"signals/{name}", "std_msgs/msg/String", _text(v)))
     return out
 
 

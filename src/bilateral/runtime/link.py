@@ -32,7 +32,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from bilateral.channel import Packet
+from bilateral.channel import Channel, Packet
 from bilateral.errors import InputError
 from bilateral.runtime.wire import Kind, Message, WireError, decode, encode, session_token
 from bilateral.validation import check_positive
@@ -59,7 +59,10 @@ class LinkSettings:
     ``listen`` / ``connect``: Zenoh endpoints ``proto/host:port`` (``tcp``, ``tls``, ``udp``,
     ``quic``); ``session``: the id both sites must share; ``peer_timeout_s``: silence after
     which the peer counts as gone; ``start_timeout_s``: how long a site waits for its peer's
-    first message.
+    first message; ``command_wait``: the fraction of its period the leader site waits, after
+    publishing its state, for the command that answers it (then it holds the last one);
+    ``phase_offset_us``: how long after a leader state arrives the follower site's period begins
+    (its schedule is locked to the leader's, so that one round trip fits in one period).
     """
 
     listen: tuple[str, ...] = ()
@@ -75,6 +78,8 @@ class LinkSettings:
     peer_timeout_s: float = 0.5
     start_timeout_s: float = 15.0
     queue: int = 4096
+    command_wait: float = 0.6
+    phase_offset_us: float = 100.0
 
     def __post_init__(self) -> None:
         for name in ("listen", "connect"):
@@ -95,13 +100,18 @@ class LinkSettings:
         tls = (self.tls_root_ca, self.tls_certificate, self.tls_private_key)
         if any(tls) and not all(tls):
             raise InputError("--tls-root-ca", "TLS needs all three of the CA, the certificate and the private key")
-        for name, path in zip(("--tls-root-ca", "--tls-cert", "--tls-key", "--credentials"), (*tls, self.credentials_file)):
+        for name, path in zip(
+            ("--tls-root-ca", "--tls-cert", "--tls-key", "--credentials"), (*tls, self.credentials_file)
+        ):
             if path and not Path(path).is_file():
                 raise InputError(name, f"no such file: {path}")
         if bool(self.user) != bool(self.password):
             raise InputError("--user", "user/password authentication needs both the user and the password")
         check_positive("peer_timeout_s", self.peer_timeout_s)
         check_positive("start_timeout_s", self.start_timeout_s)
+        if not 0.0 <= self.command_wait < 1.0:
+            raise InputError("command_wait", f"must lie in [0, 1) (a fraction of the period), got {self.command_wait}")
+        check_positive("phase_offset_us", self.phase_offset_us, allow_zero=True)
 
     @property
     def tls(self) -> bool:
@@ -163,14 +173,18 @@ class LinkStats:
     age_us: list[float] = field(default_factory=list)
 
     def received(self, peer_sent: int | None = None) -> dict[str, Any]:
-        """What arrived here. ``n_lost``: of what the peer says it sent (when known), what never
-        arrived; otherwise the gaps in the sequence numbers received."""
+        """What arrived here during the run. ``n_lost``: of what the peer says it sent (when known)
+        from the first message of the run on, what never arrived; otherwise the gaps in the sequence
+        numbers received. Messages sent before the run (``n_before_run``: while the link was set up
+        and the sites started; Zenoh may drop some of them while it routes) are not counted."""
+        first = self.first_seq or 0
         if peer_sent is not None:
-            lost = max(0, peer_sent - self.n_received)
+            lost = max(0, peer_sent - first - self.n_received) if self.n_received else peer_sent
         else:
-            lost = (self.last_seq - (self.first_seq or 0) + 1 - self.n_received) if self.n_received else 0
+            lost = (self.last_seq - first + 1 - self.n_received) if self.n_received else 0
         return {
             "n_sent": peer_sent,
+            "n_before_run": first,
             "n_received": self.n_received,
             "n_lost": int(lost),
             "n_late": self.n_late,
@@ -225,10 +239,14 @@ class ZenohLink:
         self._pending: collections.deque[tuple[Message, int]] = collections.deque()
 
     # ------------------------------------------------------------ sending
-    def send(self, t: float, payload: Any, kind: Kind = Kind.STATE) -> None:
-        self._pub.put(encode(kind, self.token, self._seq, time.time_ns(), t, payload))
+    def send(self, t: float, payload: Any, kind: Kind = Kind.STATE) -> int:
+        """Publish one message; return its sequence number."""
+        seq = self._seq
+        self._pub.put(encode(kind, self.token, seq, time.time_ns(), t, payload))
         self._seq += 1
-        self.stats.n_sent += 1
+        if kind in (Kind.STATE, Kind.COMMAND):  # the data of the run; STOP and REPORT are not counted
+            self.stats.n_sent += 1
+        return seq
 
     # ------------------------------------------------------------ receiving
     def poll(self) -> None:
@@ -259,6 +277,9 @@ class ZenohLink:
         best_wall = 0
         while self._pending:
             msg, arrival = self._pending.popleft()
+            self.last_arrival_ns = arrival
+            if msg.kind == Kind.STOP:
+                continue
             st.n_received += 1
             if st.first_seq is None:
                 st.first_seq = msg.seq
@@ -267,9 +288,6 @@ class ZenohLink:
             st.latency_us.append(latency)
             if latency > self.period * 1e6:
                 st.n_late += 1
-            self.last_arrival_ns = arrival
-            if msg.kind == Kind.STOP:
-                continue
             if msg.seq <= self._newest:
                 st.n_stale += 1
                 continue
@@ -280,13 +298,22 @@ class ZenohLink:
         return best
 
     def begin(self) -> None:
-        """The run starts now: what arrived until here counts as received, but its latencies (taken
-        while a site was still starting up) are left out of the figures."""
+        """The run starts now: what arrived until here (while the sites were starting up) is left out
+        of the counts and the latencies; refused and malformed messages stay counted."""
         self.receive(0.0)
         st = self.stats
         st.latency_us.clear()
         st.age_us.clear()
-        st.n_late = 0
+        st.n_late = st.n_received = st.n_stale = 0
+        st.first_seq = None
+
+    def phase_ns(self) -> int | None:
+        """The last accepted arrival on the ``perf_counter_ns`` clock, plus the phase offset (None
+        before any arrival): the instant a paced loop that follows the peer's schedule aligns to."""
+        if self.last_arrival_ns is None:
+            return None
+        age = time.time_ns() - self.last_arrival_ns
+        return time.perf_counter_ns() - age + int(self.settings.phase_offset_us * 1e3)
 
     def silent_for(self) -> float:
         """Seconds since the last accepted message (inf if none yet)."""
@@ -301,8 +328,10 @@ class ZenohLink:
             pkt = self.receive(0.0)
             if pkt is not None:
                 return pkt
-            time.sleep(0.002)
-        raise PeerTimeout(f"no message from the {'follower' if self.role == 'leader' else 'leader'} site in {timeout:g} s")
+            time.sleep(0.0002)
+        raise PeerTimeout(
+            f"no message from the {'follower' if self.role == 'leader' else 'leader'} site in {timeout:g} s"
+        )
 
     def wait_for_report(self, timeout: float) -> dict[str, Any] | None:
         end = time.monotonic() + timeout
@@ -326,3 +355,39 @@ class PeerTimeout(InputError):
 
     def __init__(self, message: str) -> None:
         super().__init__("link", message)
+
+
+class SimulatedLink:
+    """A site's end of a simulated link: the seeded :class:`~bilateral.channel.Channel` s of the
+    offline two-site runs (``tx`` to the peer, ``rx`` from it), with the interface of
+    :class:`ZenohLink`; times are the sites' simulated times."""
+
+    def __init__(self, tx: Channel, rx: Channel) -> None:
+        self.tx, self.rx = tx, rx
+        self.stopped = False
+        self._now = 0.0
+        self._last: float | None = None
+        self._seq = 0
+
+    def send(self, t: float, payload: Any, kind: Kind = Kind.STATE) -> int:
+        self.tx.send(t, (kind, payload))
+        self._seq += 1
+        return self._seq - 1
+
+    def receive(self, t: float) -> Packet | None:
+        self._now = t
+        pkt = self.rx.receive(t)
+        if pkt is None:
+            return None
+        self._last = t
+        kind, payload = pkt.payload
+        if kind == Kind.STOP:
+            self.stopped = True
+            return None
+        return Packet(pkt.seq, pkt.t_sent, pkt.t_arrival, payload)
+
+    def silent_for(self) -> float:
+        return float("inf") if self._last is None else self._now - self._last
+
+    def begin(self) -> None:
+        pass

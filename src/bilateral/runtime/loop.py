@@ -222,9 +222,16 @@ class Pacer:
         self.stats.scheduler["cpu"] = self.settings.cpu
 
     # ---------------------------------------------------------- the clock
-    def start(self) -> None:
-        """Begin a schedule: the first deadline is one period from now."""
-        self._deadline = time.perf_counter_ns() + self.period_ns
+    def start(self, phase_ns: int | None = None) -> None:
+        """Begin a schedule: the first deadline is one period from now, or, given ``phase_ns`` (an
+        instant on the ``perf_counter_ns`` clock), the first instant ``phase_ns + n period`` at
+        least a fifth of a period ahead (the schedule keeps step with another loop's)."""
+        now = time.perf_counter_ns()
+        if phase_ns is None:
+            self._deadline = now + self.period_ns
+        else:
+            lead = now + self.period_ns // 5 - phase_ns
+            self._deadline = phase_ns + -(-lead // self.period_ns) * self.period_ns
         self._last_wake = None
 
     def wait(self) -> int:

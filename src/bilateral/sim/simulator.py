@@ -118,6 +118,7 @@ def run_closed_loop(
     recorder: Recorder | None = None,
     on_step: Callable[[int], None] | None = None,
     pacer: Pacer | None = None,
+    phase_ns: int | None = None,
 ) -> Recorder:
     """Step the loop ``n_steps`` times, recording into ``recorder`` (a new one if omitted).
 
@@ -125,6 +126,7 @@ def run_closed_loop(
     real time: each period waits for its deadline, and ``n_steps`` counts periods. A period the
     pacer skipped (the previous one overran) is a period in which the plant held the last command:
     the system advances under it and nothing is recorded for it (``t`` shows the gap).
+    ``phase_ns`` aligns the pacer's schedule (:meth:`~bilateral.runtime.loop.Pacer.start`).
 
     ``step_time_us`` records the wall time of each ``controller.step`` call. Array
     observations and commands are recorded as ``obs`` and ``u``, and every field of
@@ -136,7 +138,7 @@ def run_closed_loop(
     names: tuple[str, ...] | None = None
     u: Any = None
     if pacer is not None:
-        pacer.start()
+        pacer.start(phase_ns)
     k = 0
     while k < n_steps:
         if pacer is not None:
