@@ -92,6 +92,7 @@ def run(n: int = 3000) -> dict:
             else:
                 prox_failures += 1
     vic, filter_step = vic_step_times()
+    dynamics = dynamics_times()
     this = seconds_summary(t_this)
     baselines = {"highs": seconds_summary(t_highs)}
     if t_prox:
@@ -112,7 +113,43 @@ def run(n: int = 3000) -> dict:
         "vic_step_us": vic,
         "vic_step_note": "task-space H, C, g, J of both robots plus VariableImpedanceTeleop.step, "
         "replayed over the states of a 2 s ch4-stress run",
+        "dynamics_us": dynamics,
+        "dynamics_note": "task-space terms of one arm (H, C xd, g, J, D, H_q, g_q, U): the compiled closed "
+        "form (the default) against Pinocchio from the arm's URDF (the 'urdf' extra; absent if not installed)",
     }
+
+
+def dynamics_times(n: int = 3000) -> dict[str, dict[str, float]]:
+    """The closed-form task-space terms against the URDF model's, on the same random states."""
+    import importlib.util
+
+    from bilateral.models.robot3dof import jacobian, omega7_like, task_space_terms
+
+    p = omega7_like()
+    rng = np.random.default_rng(1)
+    states = []
+    while len(states) < n:  # random states away from the singular configurations
+        q = np.array([rng.uniform(-3, 3), rng.uniform(-0.3, 0.9), rng.uniform(-2.2, -0.6)])
+        if np.linalg.svd(jacobian(p, q), compute_uv=False)[-1] > 1e-2:
+            states.append((q, rng.uniform(-2, 2, 3)))
+    variants = {"closed_form": lambda q, qd: task_space_terms(p, q, qd, coriolis_matrix=False)}
+    if importlib.util.find_spec("pinocchio") is not None:
+        from bilateral.models.urdf import UrdfArm
+
+        arm = UrdfArm.from_params(p)
+        variants["pinocchio_urdf"] = arm.task_space_terms
+    out = {}
+    perf = time.perf_counter
+    for name, fn in variants.items():
+        for q, qd in states[:100]:
+            fn(q, qd)
+        times = []
+        for q, qd in states:
+            t0 = perf()
+            fn(q, qd)
+            times.append(perf() - t0)
+        out[name] = seconds_summary(times)
+    return out
 
 
 def vic_step_times(duration: float = 2.0) -> dict[str, float]:

@@ -1,0 +1,74 @@
+"""What the commands share: exit codes, the progress reporter, how a run's outcome is reported."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+from typing import Any, NoReturn
+
+import click
+
+EXIT_BAD_INPUT = 2
+EXIT_RUN_FAILED = 1
+
+
+class RichReporter:
+    """Progress bar over trials (to stderr), one line per finished trial."""
+
+    def __init__(self, quiet: bool) -> None:
+        from rich.console import Console
+
+        self.quiet = quiet
+        self.console = Console(stderr=True)
+        self._progress: Any = None
+        self._task: Any = None
+
+    def start(self, total: int, description: str) -> None:
+        if self.quiet:
+            return
+        from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+
+        # redrawn only when advanced: a refresh thread would disturb the step timings
+        self._progress = Progress(
+            TextColumn("{task.description}"),
+            BarColumn(),
+            MofNCompleteColumn(),
+            TimeElapsedColumn(),
+            console=self.console,
+            transient=False,
+            auto_refresh=False,
+        )
+        self._progress.start()
+        self._task = self._progress.add_task(description, total=total)
+
+    def advance(self, description: str | None = None, **info: Any) -> None:
+        if self._progress is None:
+            return
+        if "metric" in info:
+            sim = f", {info['simulated_time_s']:.1f} s simulated" if "simulated_time_s" in info else ""
+            self._progress.console.print(f"  {description}: metric {info['metric']:.4g}{sim}")
+        self._progress.update(self._task, advance=1, description=description or "")
+        self._progress.refresh()
+
+    def finish(self) -> None:
+        if self._progress is not None:
+            self._progress.stop()
+            self._progress = None
+
+
+def _bad_input(exc: Exception | str) -> NoReturn:
+    """Print the one-line message of bad input and exit with code 2."""
+    click.echo(f"error: {exc}", err=True)
+    sys.exit(EXIT_BAD_INPUT)
+
+
+def report_outcome(outcome: Any, out_dir: Path) -> None:
+    """Exit 2 on bad input, 1 on a failed run (what was recorded is kept); say a status that is not ok."""
+    summary = outcome.summary
+    if outcome.exit_code == EXIT_BAD_INPUT:
+        _bad_input(summary["error"])
+    if outcome.exit_code != 0:
+        click.echo(f"run failed: {summary['error']} (partial results in {out_dir})", err=True)
+        sys.exit(EXIT_RUN_FAILED)
+    if summary["status"] != "ok":
+        click.echo(f"status: {summary['status']}: {summary.get('conditions', {})}", err=True)

@@ -1,0 +1,160 @@
+"""The commands of real deployments: ``teleop`` (two sites over Zenoh) and ``export`` (MCAP)."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import importlib.util
+import sys
+from pathlib import Path
+
+import click
+
+from bilateral.cli.common import EXIT_RUN_FAILED, RichReporter, _bad_input, report_outcome
+from bilateral.errors import InputError
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket() as sock:
+        sock.bind(("127.0.0.1", 0))
+        return int(sock.getsockname()[1])
+
+
+@click.command()
+@click.argument("scenario")
+@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE", help="Override a scenario key.")
+@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None)
+@click.option("--seed", type=int, default=None, help="Root seed of every random choice.")
+@click.option("--no-plots", is_flag=True, help="Skip the PNG figures.")
+@click.option("--quiet", is_flag=True, help="No progress bar or tables.")
+@click.option(
+    "--role",
+    type=click.Choice(["both", "leader", "follower"]),
+    default="both",
+    show_default=True,
+    help="both: the two sites as two processes on this machine; leader/follower: one site here.",
+)
+@click.option("--listen", multiple=True, metavar="ENDPOINT", help="Zenoh endpoint to listen on (tcp/HOST:PORT).")
+@click.option("--connect", multiple=True, metavar="ENDPOINT", help="Zenoh endpoint of the other site.")
+@click.option("--session", default=None, help="Session id both sites share (required with --role leader/follower).")
+@click.option("--user", default="", help="Zenoh user/password authentication: the user.")
+@click.option("--password", default="", envvar="BILATERAL_LINK_PASSWORD", help="... and the password.")
+@click.option("--credentials", default="", help="The listening site's user:password file.")
+@click.option("--tls-root-ca", default="", help="TLS: the CA certificate (PEM).")
+@click.option("--tls-cert", default="", help="TLS: this site's certificate (PEM).")
+@click.option("--tls-key", default="", help="TLS: this site's private key (PEM).")
+@click.option("--insecure", is_flag=True, help="Allow an unauthenticated endpoint beyond localhost.")
+@click.option("--priority", type=int, default=80, show_default=True, help="SCHED_FIFO priority (0: normal).")
+@click.option("--peer-timeout", type=float, default=0.5, show_default=True, help="Silence [s] that ends the run.")
+@click.option("--start-timeout", type=float, default=15.0, show_default=True, help="Wait [s] for the other site.")
+def teleop(
+    scenario: str,
+    overrides: tuple[str, ...],
+    out_dir: Path | None,
+    seed: int | None,
+    no_plots: bool,
+    quiet: bool,
+    role: str,
+    listen: tuple[str, ...],
+    connect: tuple[str, ...],
+    session: str | None,
+    user: str,
+    password: str,
+    credentials: str,
+    tls_root_ca: str,
+    tls_cert: str,
+    tls_key: str,
+    insecure: bool,
+    priority: int,
+    peer_timeout: float,
+    start_timeout: float,
+) -> None:
+    """Run SCENARIO on two sites connected through Zenoh (real time, both sites' loops reported)."""
+    import dataclasses
+    import secrets
+    import subprocess
+
+    if importlib.util.find_spec("zenoh") is None:
+        _bad_input(InputError("teleop", "needs the 'teleop' extra: pip install 'bilateral[teleop]'"))
+    from bilateral.experiments import load_scenario
+    from bilateral.experiments.teleop import make_split, run_follower_site, run_leader_site
+    from bilateral.plotting import plot_result
+    from bilateral.runtime import LoopSettings
+    from bilateral.runtime.link import LinkSettings
+
+    try:
+        loaded = load_scenario(scenario, list(overrides), seed)
+        make_split(loaded.experiment.name, loaded.scenario, "follower")
+        if role != "both" and not session:
+            raise InputError("--session", "required with --role leader/follower: both sites must use the same id")
+        port = _free_port() if role == "both" and not listen else None
+        settings = LinkSettings(
+            listen=tuple(listen) or ((f"tcp/127.0.0.1:{port}",) if port else ()),
+            connect=tuple(connect),
+            session=session or secrets.token_hex(8),
+            user=user, password=password, credentials_file=credentials,
+            tls_root_ca=tls_root_ca, tls_certificate=tls_cert, tls_private_key=tls_key,
+            insecure=insecure, peer_timeout_s=peer_timeout, start_timeout_s=start_timeout,
+        )  # fmt: skip
+        pacing = LoopSettings(priority=priority)
+    except InputError as exc:
+        _bad_input(exc)
+    if out_dir is None:
+        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
+        out_dir = Path("runs") / f"{loaded.scenario.name}-teleop-{stamp}"
+    if role == "leader":
+        try:
+            report = run_leader_site(loaded, settings, pacing, out_dir)
+        except InputError as exc:
+            _bad_input(exc)
+        click.echo(f"leader site stopped: {report['stopped_by']}", err=True)
+        sys.exit(0 if report["stopped_by"] == "follower site" else EXIT_RUN_FAILED)
+    leader = None
+    if role == "both":
+        args = [sys.executable, "-m", "bilateral.cli", "teleop", scenario, "--role", "leader", "--quiet",
+                "--session", settings.session, "--out", str(out_dir / "leader_site"), "--priority", str(priority),
+                "--peer-timeout", str(peer_timeout), "--start-timeout", str(start_timeout)]  # fmt: skip
+        args += [f"--connect={ep}" for ep in settings.listen] + [f"--set={o}" for o in overrides]
+        if seed is not None:
+            args += ["--seed", str(seed)]
+        leader = subprocess.Popen(args)
+    reporter = RichReporter(quiet)
+    try:
+        outcome = run_follower_site(
+            loaded, out_dir, dataclasses.replace(settings), pacing, reporter, None if no_plots else plot_result
+        )
+    finally:
+        if leader is not None:
+            try:
+                leader.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                leader.kill()
+    report_outcome(outcome, out_dir)
+    summary = outcome.summary
+    if not quiet:
+        link = summary.get("link", {})
+        reporter.console.print(
+            f"link: latency p50 {link.get('latency_us', {}).get('p50')} us, lost {link.get('n_lost')}, "
+            f"late {link.get('n_late')}, refused {link.get('n_refused')}"
+        )
+        reporter.console.print(f"results written to {out_dir}")
+
+
+# ---------------------------------------------------------------- export
+@click.command()
+@click.argument("run_dir", type=click.Path(path_type=Path))
+@click.option("--format", "fmt", type=click.Choice(["mcap"]), default="mcap", show_default=True)
+@click.option("--out", "out_file", type=click.Path(dir_okay=False, path_type=Path), default=None,
+              help="Output file (default RUN_DIR/run.mcap).")  # fmt: skip
+def export(run_dir: Path, fmt: str, out_file: Path | None) -> None:
+    """Write a finished run's signals as a ROS 2 MCAP file (Foxglove, ros2 bag)."""
+    if importlib.util.find_spec("mcap_ros2") is None:
+        _bad_input(InputError("--format mcap", "needs the 'mcap' extra: pip install 'bilateral[mcap]'"))
+    from bilateral.export.mcap import export_mcap
+
+    try:
+        path, counts = export_mcap(run_dir, out_file)
+    except InputError as exc:
+        _bad_input(exc)
+    click.echo(f"written {path}: {sum(counts.values())} messages on {len(counts)} topics")
