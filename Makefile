@@ -11,7 +11,7 @@ install: $(STAMP)
 $(STAMP): pyproject.toml
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e ".[test,lint,cluster,mcap,teleop]"
+	$(BIN)/python -m pip install --quiet -e ".[test,lint,cluster,mcap,teleop,urdf]"
 	touch $(STAMP)
 
 demo: install
