@@ -97,7 +97,9 @@ def teleop(
             tls_root_ca=tls_root_ca, tls_certificate=tls_cert, tls_private_key=tls_key,
             insecure=insecure, peer_timeout_s=peer_timeout, start_timeout_s=start_timeout,
         )  # fmt: skip
-        pacing = LoopSettings(priority=priority)
+        # a short spin: with SCHED_FIFO the sleep is precise, and the spin must not keep the link's
+        # threads off the CPU when a message is due
+        pacing = LoopSettings(priority=priority, spin_us=100.0)
     except InputError as exc:
         _bad_input(exc)
     if out_dir is None:

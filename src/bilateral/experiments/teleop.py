@@ -230,8 +230,11 @@ def make_split(experiment: str, scenario: Any, robot: str) -> SiteSplit:
 class FollowerSite:
     """The follower site as the closed loop sees it: its own plant, the leader from the link."""
 
-    def __init__(self, split: SiteSplit, link: Link, first: Payload, peer_timeout_s: float) -> None:
+    def __init__(
+        self, split: SiteSplit, link: Link, first: Payload, peer_timeout_s: float, state_wait_s: float = 0.0
+    ) -> None:
         self.split, self.link, self.peer_timeout = split, link, peer_timeout_s
+        self._wait_ns = int(state_wait_s * 1e9)
         self.system: System = split.system
         self.Ts = split.Ts
         self.leader, self.leader_seq = first, -1
@@ -251,6 +254,11 @@ class FollowerSite:
             self.link.begin()
             self._begun = True
         pkt = self.link.receive(self.system.t)
+        if pkt is None and self._wait_ns > 0:  # this period's leader state may be on its way
+            end = time.perf_counter_ns() + self._wait_ns
+            while pkt is None and time.perf_counter_ns() < end:
+                time.sleep(20e-6)
+                pkt = self.link.receive(self.system.t)
         if pkt is not None:
             self.leader, self.leader_seq = pkt.payload, pkt.seq
         elif self.link.silent_for() > self.peer_timeout:
@@ -309,7 +317,7 @@ def follower_run(settings: LinkSettings):
         try:
             ctx.reporter.start(1, "follower site: waiting for the leader site")
             first = link.wait_for_peer(settings.start_timeout_s)
-            site = FollowerSite(split, link, first.payload, settings.peer_timeout_s)
+            site = FollowerSite(split, link, first.payload, settings.peer_timeout_s, settings.state_wait * split.Ts)
             rec = Recorder(split.n_periods)
             link.receive(0.0)  # the newest state: the follower's periods begin just after the leader's arrive
             try:
@@ -371,11 +379,12 @@ class LeaderSite:
     def step(self, k: int = 0) -> bool:
         """Serve one period; False when the run is over (``counts.stopped_by`` says why)."""
         system, link, counts = self.system, self.link, self.counts
+        entered = time.perf_counter_ns()
         self.obs = system.observe()
         seq = link.send(system.t, self.split.leader_state(self.obs, dict(system.signals())))
         pkt = link.receive(system.t)
         if self.started and self._wait_ns > 0:  # wait (a while) for the command that answers this state
-            end = time.perf_counter_ns() + self._wait_ns
+            end = entered + self._wait_ns  # from the start of the period's work: the rest is the plant's
             while not link.stopped and (pkt is None or pkt.payload["answers"] < seq) and time.perf_counter_ns() < end:
                 time.sleep(20e-6)
                 pkt = link.receive(system.t) or pkt

@@ -61,6 +61,8 @@ class LinkSettings:
     which the peer counts as gone; ``start_timeout_s``: how long a site waits for its peer's
     first message; ``command_wait``: the fraction of its period the leader site waits, after
     publishing its state, for the command that answers it (then it holds the last one);
+    ``state_wait``: the fraction of its period the follower site waits for a leader state newer
+    than the one it used last (then it uses that one again);
     ``phase_offset_us``: how long after a leader state arrives the follower site's period begins
     (its schedule is locked to the leader's, so that one round trip fits in one period).
     """
@@ -79,6 +81,7 @@ class LinkSettings:
     start_timeout_s: float = 15.0
     queue: int = 4096
     command_wait: float = 0.6
+    state_wait: float = 0.25
     phase_offset_us: float = 100.0
 
     def __post_init__(self) -> None:
@@ -109,8 +112,9 @@ class LinkSettings:
             raise InputError("--user", "user/password authentication needs both the user and the password")
         check_positive("peer_timeout_s", self.peer_timeout_s)
         check_positive("start_timeout_s", self.start_timeout_s)
-        if not 0.0 <= self.command_wait < 1.0:
-            raise InputError("command_wait", f"must lie in [0, 1) (a fraction of the period), got {self.command_wait}")
+        for name in ("command_wait", "state_wait"):
+            if not 0.0 <= getattr(self, name) < 1.0:
+                raise InputError(name, f"must lie in [0, 1) (a fraction of the period), got {getattr(self, name)}")
         check_positive("phase_offset_us", self.phase_offset_us, allow_zero=True)
 
     @property
