@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import datetime as _dt
 import importlib.util
+import os
 import sys
 from pathlib import Path
+from typing import Any
 
 import click
 
@@ -48,6 +50,9 @@ def _free_port() -> int:
 @click.option("--priority", type=int, default=80, show_default=True, help="SCHED_FIFO priority (0: normal).")
 @click.option("--peer-timeout", type=float, default=0.5, show_default=True, help="Silence [s] that ends the run.")
 @click.option("--start-timeout", type=float, default=15.0, show_default=True, help="Wait [s] for the other site.")
+@click.option("--cpu", type=int, default=None,
+              help="Pin this site's process (its loop and its link's threads) to one CPU; with --role both "
+                   "and two or more CPUs the leader site gets the first and the follower site the last.")  # fmt: skip
 def teleop(
     scenario: str,
     overrides: tuple[str, ...],
@@ -69,17 +74,15 @@ def teleop(
     priority: int,
     peer_timeout: float,
     start_timeout: float,
+    cpu: int | None,
 ) -> None:
     """Run SCENARIO on two sites connected through Zenoh (real time, both sites' loops reported)."""
-    import dataclasses
     import secrets
-    import subprocess
 
     if importlib.util.find_spec("zenoh") is None:
         _bad_input(InputError("teleop", "needs the 'teleop' extra: pip install 'bilateral[teleop]'"))
     from bilateral.experiments import load_scenario
-    from bilateral.experiments.teleop import make_split, run_follower_site, run_leader_site
-    from bilateral.plotting import plot_result
+    from bilateral.experiments.teleop import make_split
     from bilateral.runtime import LoopSettings
     from bilateral.runtime.link import LinkSettings
 
@@ -100,11 +103,48 @@ def teleop(
         # a short spin: with SCHED_FIFO the sleep is precise, and the spin must not keep the link's
         # threads off the CPU when a message is due
         pacing = LoopSettings(priority=priority, spin_us=100.0)
+        n_cpu = os.cpu_count() or 1
+        if cpu is None and role == "both" and n_cpu >= 2:
+            cpu = n_cpu - 1
+        if cpu is not None and not 0 <= cpu < n_cpu:
+            raise InputError("--cpu", f"no CPU {cpu} on this machine ({n_cpu} CPUs)")
     except InputError as exc:
         _bad_input(exc)
+    affinity = os.sched_getaffinity(0)
+    if cpu is not None:
+        # before the link opens, so that its threads inherit it: a site's network threads then
+        # share the CPU of a loop that sleeps when the peer's message is due
+        os.sched_setaffinity(0, {cpu})
     if out_dir is None:
         stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
         out_dir = Path("runs") / f"{loaded.scenario.name}-teleop-{stamp}"
+    leader_args = [scenario, *[f"--set={o}" for o in overrides], *(["--seed", str(seed)] if seed is not None else []),
+                   "--priority", str(priority), "--peer-timeout", str(peer_timeout),
+                   "--start-timeout", str(start_timeout)]  # fmt: skip
+    try:
+        _run_sites(loaded, settings, pacing, role, out_dir, leader_args, quiet, no_plots)
+    finally:
+        os.sched_setaffinity(0, affinity)
+
+
+def _run_sites(
+    loaded: Any,
+    settings: Any,
+    pacing: Any,
+    role: str,
+    out_dir: Path,
+    leader_args: list[str],
+    quiet: bool,
+    no_plots: bool,
+) -> None:
+    """One site here (``role`` leader or follower), or the follower here and the leader as a second
+    process (``both``, which runs ``teleop --role leader`` with ``leader_args``)."""
+    import dataclasses
+    import subprocess
+
+    from bilateral.experiments.teleop import run_follower_site, run_leader_site
+    from bilateral.plotting import plot_result
+
     if role == "leader":
         try:
             report = run_leader_site(loaded, settings, pacing, out_dir)
@@ -114,12 +154,11 @@ def teleop(
         sys.exit(0 if report["stopped_by"] == "follower site" else EXIT_RUN_FAILED)
     leader = None
     if role == "both":
-        args = [sys.executable, "-m", "bilateral.cli", "teleop", scenario, "--role", "leader", "--quiet",
-                "--session", settings.session, "--out", str(out_dir / "leader_site"), "--priority", str(priority),
-                "--peer-timeout", str(peer_timeout), "--start-timeout", str(start_timeout)]  # fmt: skip
-        args += [f"--connect={ep}" for ep in settings.listen] + [f"--set={o}" for o in overrides]
-        if seed is not None:
-            args += ["--seed", str(seed)]
+        args = [sys.executable, "-m", "bilateral.cli", "teleop", *leader_args, "--role", "leader", "--quiet",
+                "--session", settings.session, "--out", str(out_dir / "leader_site"),
+                *[f"--connect={ep}" for ep in settings.listen]]  # fmt: skip
+        if (os.cpu_count() or 1) >= 2:
+            args += ["--cpu", "0"]
         leader = subprocess.Popen(args)
     reporter = RichReporter(quiet)
     try:

@@ -63,7 +63,7 @@ class LinkSettings:
     publishing its state, for the command that answers it (then it holds the last one);
     ``state_wait``: the fraction of its period the follower site waits for a leader state newer
     than the one it used last (then it uses that one again);
-    ``phase_offset_us``: how long after a leader state arrives the follower site's period begins
+    ``phase_offset_us``: how long after a leader state is sent the follower site's period begins
     (its schedule is locked to the leader's, so that one round trip fits in one period).
     """
 
@@ -82,7 +82,7 @@ class LinkSettings:
     queue: int = 4096
     command_wait: float = 0.6
     state_wait: float = 0.25
-    phase_offset_us: float = 100.0
+    phase_offset_us: float = 300.0
 
     def __post_init__(self) -> None:
         for name in ("listen", "connect"):
@@ -223,6 +223,7 @@ class ZenohLink:
         self._seq = 0
         self._newest = -1
         self.last_arrival_ns: int | None = None
+        self.last_sent_wall_ns: int | None = None
         try:
             self.session = zenoh.open(settings.zenoh_config())
         except zenoh.ZError as exc:
@@ -299,6 +300,7 @@ class ZenohLink:
             best, best_wall = Packet(msg.seq, msg.t, t, msg.payload), msg.wall_ns
         if best is not None:
             st.age_us.append((time.time_ns() - best_wall) * 1e-3)
+            self.last_sent_wall_ns = best_wall
         return best
 
     def begin(self) -> None:
@@ -312,11 +314,14 @@ class ZenohLink:
         st.first_seq = None
 
     def phase_ns(self) -> int | None:
-        """The last accepted arrival on the ``perf_counter_ns`` clock, plus the phase offset (None
-        before any arrival): the instant a paced loop that follows the peer's schedule aligns to."""
-        if self.last_arrival_ns is None:
+        """When the newest accepted message was sent, on this machine's ``perf_counter_ns`` clock,
+        plus the phase offset (None before any message): the instant a loop that keeps step with
+        the peer's aligns to. Taken from the sender's wall clock, so that a late arrival (this site
+        still busy starting) does not shift it; across machines, clock offsets shift it too, and
+        the receiving loop's wait (``state_wait``) covers what is left."""
+        if self.last_sent_wall_ns is None:
             return None
-        age = time.time_ns() - self.last_arrival_ns
+        age = time.time_ns() - self.last_sent_wall_ns
         return time.perf_counter_ns() - age + int(self.settings.phase_offset_us * 1e3)
 
     def silent_for(self) -> float:

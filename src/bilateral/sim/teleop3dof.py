@@ -94,8 +94,9 @@ class TeleopSystem3DoF:
     def port_forces(self, t: float, q_l, qd_l, q_f, qd_f) -> tuple[np.ndarray, np.ndarray, tuple]:
         x_l, xd_l, J_l = self._task(self.leader, q_l, qd_l)
         x_f, xd_f, J_f = self._task(self.follower, q_f, qd_f)
-        f_h = self.hand.force(self.target(t), x_l, xd_l)
-        f_e = self.env(x_f, xd_f)
+        # a robot at rest that this site does not simulate exchanges no force with its world
+        f_h = self.hand.force(self.target(t), x_l, xd_l) if self.active[0] else np.zeros(3)
+        f_e = self.env(x_f, xd_f) if self.active[1] else np.zeros(3)
         return f_h, f_e, (xd_l, xd_f, J_l, J_f)
 
     def _deriv(self, t, s, tau_l, tau_f):
