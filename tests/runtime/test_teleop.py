@@ -2,6 +2,7 @@
 processes; a peer that goes silent; what is refused before anything runs."""
 
 import json
+import os
 import socket
 import threading
 
@@ -79,10 +80,12 @@ def test_ch4_split_on_a_simulated_link_keeps_the_tracking():
 def test_teleop_two_processes(tmp_path):
     """The whole command: two processes over Zenoh on localhost, in real time."""
     out = tmp_path / "t"
+    affinity = os.sched_getaffinity(0)
     r = CliRunner().invoke(
         main, ["teleop", "ch2-mpc", "--out", str(out), "--quiet", "--no-plots", *[f"--set={o}" for o in CH2]]
     )
     assert r.exit_code == 0, r.output
+    assert os.sched_getaffinity(0) == affinity  # the site's pinning was undone
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] in ("ok", "deadlines_missed")
     link = s["link"]
@@ -133,6 +136,7 @@ def test_a_silent_leader_stops_the_follower_and_says_so(tmp_path):
         (["teleop", "ch2-mpc", "--listen", "tcp/0.0.0.0:7447"], "beyond localhost"),
         (["teleop", "ch2-mpc", "--connect", "tcp/nowhere"], "malformed endpoint"),
         (["teleop", "ch2-mpc", "--set", "mpc.bogus=1"], "mpc.bogus"),
+        (["teleop", "ch2-mpc", "--cpu", "99"], "--cpu"),
         (["teleop", "ch2-mpc", "--role", "follower", "--session", "x", "--start-timeout", "0.5",
           "--connect", "tcp/127.0.0.1:9"], "no message from the leader site"),
     ],
