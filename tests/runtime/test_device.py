@@ -134,3 +134,16 @@ def test_force_dimension_errors_are_clear(monkeypatch):
     monkeypatch.delitem(sys.modules, "forcedimension_core")
     with pytest.raises(DeviceError, match="cannot be loaded"):
         ForceDimensionDevice(bindings="bilateral_no_such_bindings")
+
+
+def test_devices_by_name(fake_bindings):
+    from bilateral.errors import InputError
+    from bilateral.runtime.devices import open_device
+
+    with pytest.raises(InputError, match="unknown device 'phantom'"):
+        open_device("phantom")
+    dev = open_device("forcedimension", max_force=3.0)
+    assert isinstance(dev, ForceDimensionDevice) and dev.limits.max_force[0] == 3.0
+    dev.close()
+    sim = open_device("simulated", ch2_system(), "leader")
+    assert sim.dof == 1

@@ -144,3 +144,54 @@ def test_silent_peer_times_out():
         assert f.silent_for() == float("inf")
     finally:
         f.close()
+
+
+def make_certs(tmp_path):
+    """A CA with two site certificates, and a rogue certificate from another CA (openssl)."""
+    import shutil
+    import subprocess
+
+    if shutil.which("openssl") is None:
+        pytest.skip("openssl not available")
+
+    def run(*args):
+        subprocess.run(["openssl", *args], check=True, capture_output=True, cwd=tmp_path)
+
+    ext = tmp_path / "ext.cnf"
+    ext.write_text("subjectAltName=DNS:localhost,IP:127.0.0.1\n")
+    ec = ["-newkey", "ec", "-pkeyopt", "ec_paramgen_curve:prime256v1", "-nodes"]
+    for ca in ("ca", "rogue_ca"):
+        run("req", "-x509", *ec, "-keyout", f"{ca}.key", "-out", f"{ca}.pem", "-days", "1", "-subj", f"/CN={ca}")
+    for name, ca in (("leader", "ca"), ("follower", "ca"), ("rogue", "rogue_ca")):
+        run("req", *ec, "-keyout", f"{name}.key", "-out", f"{name}.csr", "-subj", "/CN=localhost")
+        run("x509", "-req", "-in", f"{name}.csr", "-CA", f"{ca}.pem", "-CAkey", f"{ca}.key", "-CAcreateserial",
+            "-out", f"{name}.pem", "-days", "1", "-extfile", "ext.cnf")  # fmt: skip
+
+    def tls(name, ca="ca"):
+        return {"tls_root_ca": str(tmp_path / f"{ca}.pem"), "tls_certificate": str(tmp_path / f"{name}.pem"),
+                "tls_private_key": str(tmp_path / f"{name}.key")}  # fmt: skip
+
+    return tls
+
+
+def test_tls_with_client_certificates_admits_only_the_paired_sites(tmp_path):
+    """Mutual TLS: a peer whose certificate another CA signed (same session id) gets nothing through,
+    a plain-TCP peer cannot even connect to the tls endpoint; the paired site's messages arrive."""
+    tls = make_certs(tmp_path)
+    port = free_port()
+    ep = f"tls/127.0.0.1:{port}"
+    f = ZenohLink(LinkSettings(listen=(ep,), session="s", **tls("follower")), "follower", 1e-3)
+    good = ZenohLink(LinkSettings(connect=(ep,), session="s", **tls("leader")), "leader", 1e-3)
+    rogue = ZenohLink(LinkSettings(connect=(ep,), session="s", **tls("rogue", "rogue_ca")), "leader", 1e-3)
+    plain = ZenohLink(LinkSettings(connect=(f"tcp/127.0.0.1:{port}",), session="s"), "leader", 1e-3)
+    try:
+        time.sleep(1.0)
+        rogue.send(0.0, {"x": np.array([-1.0])})
+        plain.send(0.0, {"x": np.array([-2.0])})
+        time.sleep(0.1)
+        good.send(0.0, {"x": np.array([1.0])})
+        got = drain(f)
+        assert [p.payload["x"][0] for p in got] == [1.0] and f.stats.n_received == 1
+    finally:
+        for x in (f, good, rogue, plain):
+            x.close()
