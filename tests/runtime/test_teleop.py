@@ -77,6 +77,23 @@ def test_ch4_split_on_a_simulated_link_keeps_the_tracking():
     assert ctx.summary["port_energy_min"] > -1e-3
 
 
+def test_ch4_delay_split_keeps_the_ports_passive_on_a_simulated_link():
+    """TDPA's halves at two sites: the energy observed at the robots' ports never goes negative
+    (as in the single-process ch4-delay run). Catches: the leader half's force not modulated by
+    TDPA (the plain force reflection of the unprotected scheme)."""
+    sets = ["sim.duration=1.5", "channel.delay_ms=0", "channel.loss=0", "channel.compare=false"]
+    loaded, split, leader, traj = two_sites_offline("ch4-delay", sets)
+    from bilateral.experiments.driver import RunContext
+    from bilateral.experiments.result import NullReporter
+
+    ctx = RunContext(loaded.experiment, loaded.scenario, None, NullReporter())
+    split.results(ctx, traj)
+    run = ctx.summary["runs"]["tdpa"]
+    assert run["observed_energy_min"] > -1e-6 and not run["diverged"]
+    offline = run_experiment(load_scenario("ch4-delay", sets)).summary["runs"]["tdpa"]
+    assert run["tracking_rms"] < 2.0 * offline["tracking_rms"] + 1e-3
+
+
 def test_teleop_two_processes(tmp_path):
     """The whole command: two processes over Zenoh on localhost, in real time."""
     out = tmp_path / "t"
@@ -95,7 +112,9 @@ def test_teleop_two_processes(tmp_path):
     assert s["leader_site"]["stopped_by"] == "follower site"
     assert (out / "run.npz").is_file() and (out / "leader_site" / "leader_site.json").is_file()
     offline = run_experiment(load_scenario("ch2-mpc", CH2)).summary
-    assert s["metric"] < 4.0 * offline["metric"]  # measured 1.1-1.6x over 5 s (docs/realtime.md)
+    # loose: a short run on a loaded machine; measured 1.09-1.12x over 5 s (docs/realtime.md). A leader
+    # state left out of the merge scores >100x (the simulated-link test checks the split at 3x)
+    assert s["metric"] < 10.0 * offline["metric"]
 
 
 def test_a_silent_leader_stops_the_follower_and_says_so(tmp_path):

@@ -81,38 +81,61 @@ class TwoSiteDiagnostics:
     E_out_R: float
 
 
-class TwoSiteTeleop:
-    """The leader site and the follower site of a delayed VIC, one :meth:`step` per period."""
+class LeaderHalf:
+    """The leader site's part of a delayed VIC: the force received, through the scheme, with the
+    damping gain decided at the follower site; its own port observer."""
 
-    def __init__(
-        self, vic: VariableImpedanceTeleop, scheme: ChannelScheme, to_follower: Channel, to_leader: Channel
-    ) -> None:
-        self.vic, self.scheme = vic, scheme
-        self.to_follower, self.to_leader = to_follower, to_leader
-        self.Ts = vic.Ts
-        self.obs_l, self.obs_f = RobotPortObserver(self.Ts), RobotPortObserver(self.Ts)
+    def __init__(self, scheme: ChannelScheme, Ts: float) -> None:
+        self.scheme, self.Ts = scheme, Ts
+        self.observer = RobotPortObserver(Ts)
         self._beta5 = 0.0
-        self.diagnostics: TwoSiteDiagnostics | None = None
+        self.f_r = np.zeros(3)
 
-    def step(self, obs: VICObservation) -> VICCommand:
-        t, L, F, f_e = obs.t, obs.leader, obs.follower, np.asarray(obs.f_e, dtype=float)
-        V = self.vic.storage(obs)  # both sites' storage (4.11), before this period's updates
-        self.obs_l.observe(L)
-        self.obs_f.observe(F)
-        # leader site: the force and the damping gain last received, through the scheme
-        pkt = self.to_leader.receive(t)
-        rx_l = pkt.payload if pkt is not None else None
-        if rx_l is not None:
-            self._beta5 = rx_l["beta5"]
-        f_r = self.scheme.leader_force(rx_l, L.xd)
+    def step(self, L: Any, rx: dict[str, Any] | None) -> tuple[np.ndarray, np.ndarray, np.ndarray, dict[str, Any]]:
+        """``(f_l, tau_l, f_r, message to the follower site)`` for this period (``rx``: the newest
+        packet from the follower site, None if none arrived)."""
+        self.begin(L)
+        f_l, tau_l, f_r = self.force(L, rx)
+        return f_l, tau_l, f_r, self.sent(L)
+
+    def begin(self, L: Any) -> None:
+        """The period starts: the port observer takes the leader's state."""
+        self.observer.observe(L)
+
+    def force(self, L: Any, rx: dict[str, Any] | None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(f_l, tau_l, f_r)``: the force to apply this period, held by the port observer."""
+        if rx is not None:
+            self._beta5 = rx["beta5"]
+        f_r = self.scheme.leader_force(rx, L.xd)
         # the damping gain decided at the follower site, at most what a held force can apply to
         # the leader's inertia without reversing its velocity (beta_5 Ts <= m / 2)
         beta5 = min(self._beta5, 0.5 * float(np.linalg.eigvalsh(L.H)[0]) / self.Ts)
         f_l = L.g + f_r - beta5 * L.xd
-        self.to_follower.send(t, self.scheme.leader_sent(L.x, L.xd))
-        # follower site: the VIC on the remote leader state (the leader's model terms travel with it)
-        pkt = self.to_follower.receive(t)
-        x_hat, xd_hat = self.scheme.follower_reference(pkt.payload if pkt is not None else None, f_e)
+        tau_l = L.J.T @ f_l
+        self.observer.hold(tau_l)
+        self.f_r = f_r
+        return f_l, tau_l, f_r
+
+    def sent(self, L: Any) -> dict[str, Any]:
+        """What the leader site sends: the scheme's message (with the energy booked so far)."""
+        return self.scheme.leader_sent(L.x, L.xd)
+
+
+class FollowerHalf:
+    """The follower site's part: the VIC on the remote leader state, the scheme's reference limit
+    and books, its own port observer."""
+
+    def __init__(self, vic: VariableImpedanceTeleop, scheme: ChannelScheme) -> None:
+        self.vic, self.scheme = vic, scheme
+        self.observer = RobotPortObserver(vic.Ts)
+
+    def step(
+        self, L: Any, F: Any, f_e: np.ndarray, t: float, rx: dict[str, Any] | None
+    ) -> tuple[VICCommand, Any, dict[str, Any]]:
+        """The VIC's command, its diagnostics and the message to the leader site; ``L`` carries the
+        leader's model terms (its position and velocity are replaced by the scheme's reference)."""
+        self.observer.observe(F)
+        x_hat, xd_hat = self.scheme.follower_reference(rx, f_e)
         flt = self.vic.filter
         xd_old = flt.xd_f_r.copy()
         if self.scheme.external_reference:  # wave variables: the reference moves as decoded
@@ -129,15 +152,43 @@ class TwoSiteTeleop:
         self.scheme.book_follower(f_e, xd_old, d.xd_f_r if xd_new is None else xd_new)
         msg = self.scheme.follower_sent(f_e)
         msg["beta5"] = float(d.beta[-1])
+        self.observer.hold(cmd.tau_f)
+        return cmd, d, msg
+
+
+def two_site_diagnostics(
+    d: Any, V: float, f_r: np.ndarray, leader: LeaderHalf, follower: FollowerHalf
+) -> TwoSiteDiagnostics:
+    lb, fb = leader.scheme.leader_book, follower.scheme.follower_book
+    return TwoSiteDiagnostics(
+        d.beta, d.omega, d.slack, d.K_f, d.x_f_r, V, f_r,
+        leader.observer.energy, follower.observer.energy, lb.e_in, lb.e_out, fb.e_in, fb.e_out,
+    )  # fmt: skip
+
+
+class TwoSiteTeleop:
+    """The leader site and the follower site of a delayed VIC in one process, one :meth:`step` per
+    period, joined by the simulated channels (the two halves run on their own over a real link)."""
+
+    def __init__(
+        self, vic: VariableImpedanceTeleop, scheme: ChannelScheme, to_follower: Channel, to_leader: Channel
+    ) -> None:
+        self.vic, self.scheme = vic, scheme
+        self.to_follower, self.to_leader = to_follower, to_leader
+        self.Ts = vic.Ts
+        self.leader, self.follower = LeaderHalf(scheme, self.Ts), FollowerHalf(vic, scheme)
+        self.diagnostics: TwoSiteDiagnostics | None = None
+
+    def step(self, obs: VICObservation) -> VICCommand:
+        t, L, F, f_e = obs.t, obs.leader, obs.follower, np.asarray(obs.f_e, dtype=float)
+        V = self.vic.storage(obs)  # both sites' storage (4.11), before this period's updates
+        pkt = self.to_leader.receive(t)
+        f_l, tau_l, f_r, sent = self.leader.step(L, pkt.payload if pkt is not None else None)
+        self.to_follower.send(t, sent)
+        pkt = self.to_follower.receive(t)
+        cmd, d, msg = self.follower.step(L, F, f_e, t, pkt.payload if pkt is not None else None)
         self.to_leader.send(t, msg)
-        tau_l = L.J.T @ f_l
-        self.obs_l.hold(tau_l)
-        self.obs_f.hold(cmd.tau_f)
-        lb, fb = self.scheme.leader_book, self.scheme.follower_book
-        self.diagnostics = TwoSiteDiagnostics(
-            d.beta, d.omega, d.slack, d.K_f, d.x_f_r, V, f_r,
-            self.obs_l.energy, self.obs_f.energy, lb.e_in, lb.e_out, fb.e_in, fb.e_out,
-        )  # fmt: skip
+        self.diagnostics = two_site_diagnostics(d, V, f_r, self.leader, self.follower)
         return VICCommand(f_l, cmd.f_f, tau_l, cmd.tau_f)
 
 
@@ -145,15 +196,20 @@ class Diverged(BilateralError):
     """The two-site loop left its workspace or lost the follower."""
 
 
+def delayed_vic(sc: Ch4DelayScenario, s: Any, scheme_name: str) -> tuple[VariableImpedanceTeleop, ChannelScheme]:
+    """The follower site's VIC and the channel scheme of a two-site run from the start of ``s``
+    (each site sees one robot: the single-site energy layer is off, the scheme handles passivity)."""
+    vic = build_vic(replace(sc, passivity=replace(sc.passivity, energy_layer=False)), s, True)
+    f0 = s.maze.force(s.x_f0, np.zeros(3))
+    return vic, make_scheme(scheme_name, sc.sim.Ts, s.x_l0, f0, sc.channel.wave_impedance)
+
+
 def run_scheme(ctx: RunContext, sc: Ch4DelayScenario, scheme_name: str) -> dict[str, Any]:
     """One two-site closed loop with the given scheme; the figures of :func:`scheme_results`."""
     s = setup(sc)
-    # each site sees one robot: the single-site layer is off, the channel scheme handles passivity
-    vic = build_vic(replace(sc, passivity=replace(sc.passivity, energy_layer=False)), s, True)
+    vic, scheme = delayed_vic(sc, s, scheme_name)
     rng_lf, rng_fl = (np.random.default_rng(x) for x in np.random.SeedSequence([sc.seed, 4]).spawn(2))
     to_f, to_l = Channel(sc.channel, rng_lf), Channel(sc.channel, rng_fl)
-    f0 = s.maze.force(s.x_f0, np.zeros(3))
-    scheme = make_scheme(scheme_name, sc.sim.Ts, s.x_l0, f0, sc.channel.wave_impedance)
     ctrl = TwoSiteTeleop(vic, scheme, to_f, to_l)
     rec = Recorder(s.n)
     tick = progress(ctx, scheme_name)
@@ -174,10 +230,11 @@ def run_scheme(ctx: RunContext, sc: Ch4DelayScenario, scheme_name: str) -> dict[
         diverged, reason = True, str(exc)
     traj = rec.trajectory({"scheme": scheme_name})
     ctx.record(scheme_name, traj)
-    return scheme_results(traj, diverged, reason, to_f, to_l)
+    link = {"leader_to_follower": to_f.stats.summary(), "follower_to_leader": to_l.stats.summary()}
+    return scheme_results(traj, diverged, reason, link)
 
 
-def scheme_results(traj, diverged: bool, reason: str, to_f: Channel, to_l: Channel) -> dict[str, Any]:
+def scheme_results(traj, diverged: bool, reason: str, link: dict[str, Any]) -> dict[str, Any]:
     if len(traj) == 0:
         return {"diverged": True, "reason": reason, "n_steps": 0}
     V = traj["V"]
@@ -198,7 +255,7 @@ def scheme_results(traj, diverged: bool, reason: str, to_f: Channel, to_l: Chann
         "diverged": diverged,
         "reason": reason,
         "n_steps": len(traj),
-        "link": {"leader_to_follower": to_f.stats.summary(), "follower_to_leader": to_l.stats.summary()},
+        "link": link,
     }
 
 
@@ -220,12 +277,18 @@ def run_delay(sc: Ch4DelayScenario, ctx: RunContext) -> None:
         ),
         "n_reordered": link.get("n_reordered"),
     }
+    summarise_runs(ctx, sc, runs)
+
+
+def summarise_runs(ctx: RunContext, sc: Ch4DelayScenario, runs: dict[str, dict[str, Any]]) -> None:
+    """``runs`` side by side, the main scheme's figures at the top, and what the main run survived."""
+    main, scheme = runs[sc.channel.scheme], sc.channel.scheme
     ctx.summary["runs"] = runs
     ctx.summary.update({k: main[k] for k in ("margin_max_drawdown", "observed_energy_min", "diverged") if k in main})
     if main["diverged"]:
-        ctx.flag("degraded", f"the {c.scheme} run diverged: {main['reason']}")
+        ctx.flag("degraded", f"the {scheme} run diverged: {main['reason']}")
     elif main["margin_max_drawdown"] > sc.passivity.tolerance:
-        ctx.flag("energy_generated", f"the {c.scheme} run's margin lost {main['margin_max_drawdown']:.3g} J")
+        ctx.flag("energy_generated", f"the {scheme} run's margin lost {main['margin_max_drawdown']:.3g} J")
 
 
 DELAY = register(

@@ -34,20 +34,15 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from bilateral.control.impedance.vic import VICCommand, VICObservation
-from bilateral.errors import BilateralError, InputError
-from bilateral.experiments import ch2, ch4
+from bilateral.errors import BilateralError
 from bilateral.experiments.config import LoadedScenario
 from bilateral.experiments.driver import Plotter, RunContext, RunOutcome, run_to_dir
 from bilateral.experiments.result import Reporter
-from bilateral.models.robot3dof import TaskSpaceTerms
+from bilateral.experiments.sites import Payload, SiteSplit, make_split
 from bilateral.runtime.link import LinkSettings, ZenohLink
 from bilateral.runtime.loop import LoopSettings, RealtimeLoop
 from bilateral.runtime.wire import Kind
-from bilateral.sim.metrics import transparency_metric
-from bilateral.sim.simulator import Recorder, System, Trajectory
-
-Payload = dict[str, np.ndarray]
+from bilateral.sim.simulator import Recorder, System
 
 
 class PeerLost(BilateralError):
@@ -68,162 +63,6 @@ class Link(Protocol):
     def silent_for(self) -> float: ...
 
     def begin(self) -> None: ...
-
-
-# ====================================================================== what crosses the link
-class SiteSplit(Protocol):
-    """How one experiment is cut into a leader site and a follower site."""
-
-    name: str  # the trajectory name the offline run uses (so the same figures apply)
-    Ts: float
-    n_periods: int
-    system: Any  # this site's plant (only its robot live)
-    controller: Any  # the follower site's controller
-
-    def leader_state(self, obs: Any, signals: dict[str, Any]) -> Payload: ...
-
-    def merge(self, obs: Any, leader: Payload) -> Any: ...
-
-    def merge_signals(self, signals: dict[str, Any], leader: Payload) -> dict[str, Any]: ...
-
-    def leader_command(self, u: Any) -> Payload: ...
-
-    def apply_leader(self, command: Payload) -> Any: ...
-
-    def safe_leader(self, obs: Any) -> Any: ...
-
-    def follower_command(self, u: Any) -> Any: ...
-
-    def safe_follower(self, obs: Any) -> Any: ...
-
-    def results(self, ctx: RunContext, traj: Trajectory) -> None: ...
-
-
-class Ch2Sites:
-    """``ch2-mpc`` on two sites: ``obs = [x_l, xd_l, x_f, xd_f, f_h]``, ``u = [f_l, f_f]`` (2.3)."""
-
-    name = "run"
-    LEADER = [0, 1, 4]
-
-    def __init__(self, sc: ch2.Ch2Scenario) -> None:
-        self.sc = sc
-        setup = ch2.build(sc)
-        setup.system.reset()
-        setup.system.set_operator(setup.operator.draw(setup.rng_operator))
-        phi = np.array(sc.mpc.Q + sc.mpc.R, dtype=float)
-        setup.controller.set_weights(phi[:3], phi[3:], np.array(sc.mpc.P))
-        self.phi = phi
-        self.system, self.controller, self.Ts = setup.system, setup.controller, sc.mpc.Ts
-        reset = sc.tuning.between_trials == "reset"
-        self.n_transient = 0 if reset else int(round(sc.run.transient / self.Ts))
-        self.n_periods = self.n_transient + int(round(sc.run.duration / self.Ts))
-
-    def leader_state(self, obs: np.ndarray, signals: dict[str, Any]) -> Payload:
-        x = signals["x_true"]
-        return {"meas": obs[self.LEADER], "true": np.array([x[0], x[1], signals["f_h"]])}
-
-    def merge(self, obs: np.ndarray, leader: Payload) -> np.ndarray:
-        out = obs.copy()
-        out[self.LEADER] = leader["meas"]
-        return out
-
-    def merge_signals(self, signals: dict[str, Any], leader: Payload) -> dict[str, Any]:
-        x = np.array(signals["x_true"], dtype=float)
-        x[:2] = leader["true"][:2]
-        return dict(signals, x_true=x, f_h=float(leader["true"][2]))
-
-    def leader_command(self, u: np.ndarray) -> Payload:
-        return {"u_l": u[:1]}
-
-    def apply_leader(self, command: Payload) -> np.ndarray:
-        return np.array([float(command["u_l"][0]), 0.0])
-
-    def safe_leader(self, obs: Any) -> np.ndarray:
-        return np.zeros(2)
-
-    def follower_command(self, u: np.ndarray) -> np.ndarray:
-        return np.array([0.0, float(u[1])])
-
-    safe_follower = safe_leader
-
-    def results(self, ctx: RunContext, traj: Trajectory) -> None:
-        sc, tun = self.sc, self.sc.tuning
-        traj = ctx.record(self.name, Trajectory(traj.signals, {"n_transient": self.n_transient}))
-        scored = traj.window(self.n_transient)
-        metric = transparency_metric(ch2.performance_signals(scored), tun.W_M, tun.metric_cap)
-        ctx.extras["moving_window_metric"] = ch2.moving_window(sc, traj)
-        ctx.summary.update(
-            {"phi": self.phi.tolist(), "metric": metric, **ch2.closed_loop_statistics([traj], sc.mpc.u_max)}
-        )
-
-
-TERMS = ("x", "xd", "H", "Cxd", "g", "J", "H_q", "g_q", "D", "q", "qd", "B")
-
-
-class Ch4Sites:
-    """``ch4-vic`` on two sites: the leader's task-space terms (appendix A) travel with its state,
-    so that the follower site's VIC (4.5)-(4.8) and its storage (4.11) see the leader as measured."""
-
-    name = "filtered"
-
-    def __init__(self, sc: ch4.Ch4Scenario, robot: str) -> None:
-        self.sc = sc
-        self.setup = ch4.setup(sc)
-        self.system = self.setup.system
-        self.system.only(robot)
-        self.controller = ch4.build_vic(sc, self.setup, sc.passivity.enabled)
-        self.Ts, self.n_periods = sc.sim.Ts, self.setup.n
-
-    def leader_state(self, obs: VICObservation, signals: dict[str, Any]) -> Payload:
-        L = obs.leader
-        out: Payload = {k: np.asarray(getattr(L, k)) for k in TERMS}
-        out.update(U=np.array(L.U), f_h=np.asarray(signals["f_h"]), E=np.array(signals["E_leader"]))
-        return out
-
-    def merge(self, obs: VICObservation, leader: Payload) -> VICObservation:
-        terms = {k: leader[k] for k in TERMS}
-        L = TaskSpaceTerms(C=None, U=float(leader["U"]), **terms)
-        return VICObservation(L, obs.follower, obs.f_e, obs.t)
-
-    def merge_signals(self, signals: dict[str, Any], leader: Payload) -> dict[str, Any]:
-        E_l = float(leader["E"])
-        return dict(signals, x_l=leader["x"], xd_l=leader["xd"], f_h=leader["f_h"], E_leader=E_l,
-                    E_in=E_l + float(signals["E_follower"]))  # fmt: skip
-
-    def leader_command(self, u: VICCommand) -> Payload:
-        return {"f_l": u.f_l, "tau_l": u.tau_l}
-
-    def apply_leader(self, command: Payload) -> VICCommand:
-        z = np.zeros(3)
-        return VICCommand(command["f_l"], z, command["tau_l"], z)
-
-    def safe_leader(self, obs: VICObservation) -> VICCommand:
-        z = np.zeros(3)
-        return VICCommand(z, z, obs.leader.g_q.copy(), z)  # the arm's weight only: no force at the handle
-
-    def follower_command(self, u: VICCommand) -> VICCommand:
-        z = np.zeros(3)
-        return VICCommand(z, u.f_f, z, u.tau_f)
-
-    def safe_follower(self, obs: VICObservation) -> VICCommand:
-        z = np.zeros(3)
-        return VICCommand(z, z, z, obs.follower.g_q.copy())
-
-    def results(self, ctx: RunContext, traj: Trajectory) -> None:
-        run = ch4.finish_run(ctx, self.sc, self.setup, traj, self.name)
-        ctx.summary.update(ch4.vic_results(self.sc, run))
-        ch4.flag_generation(ctx, self.sc, ctx.summary, "the follower site's run")
-
-
-def make_split(experiment: str, scenario: Any, robot: str) -> SiteSplit:
-    """The split of a registered experiment for one site (``robot``: which robot lives there)."""
-    if experiment == ch2.MPC.name:
-        return Ch2Sites(scenario)
-    if experiment == ch4.VIC.name:
-        return Ch4Sites(scenario, robot)
-    raise InputError(
-        "scenario", f"experiment {experiment!r} has no two-site mode (teleop runs {ch2.MPC.name}, {ch4.VIC.name})"
-    )
 
 
 # ====================================================================== the follower site
@@ -396,7 +235,7 @@ class LeaderSite:
         if pkt is not None:
             if not self.started:
                 link.begin()
-            self.cmd, self.started = self.split.apply_leader(pkt.payload), True
+            self.started = True
             counts.n_periods_commanded += 1
         elif not self.started:
             counts.n_periods_waiting += 1
@@ -409,6 +248,8 @@ class LeaderSite:
             return False
         else:
             counts.n_periods_held += 1
+        # the split turns the newest command into the device's (or holds the last one)
+        self.cmd = self.split.apply_leader(pkt.payload if pkt is not None else None, self.obs)
         system.advance(self.cmd)
         return True
 
