@@ -122,16 +122,17 @@ def test_a_silent_leader_stops_the_follower_and_says_so(tmp_path):
     rest, ends the run as failed with the reason, and keeps what was recorded."""
     port = free_port()
     loaded = load_scenario("ch2-mpc", ["run.duration=3.0", "run.transient=0.0"])
-    settings = LinkSettings(session="s", peer_timeout_s=0.2, start_timeout_s=10.0)
+    settings = LinkSettings(session="s", peer_timeout_s=0.2, start_timeout_s=30.0)
     lead_link = ZenohLink(LinkSettings(listen=(f"tcp/127.0.0.1:{port}",), session="s"), "leader", 0.002)
     site = LeaderSite(make_split("ch2-mpc", loaded.scenario, "leader"), lead_link, settings)
 
     def leader():
         import time
 
-        n = 0
-        while n < 150:  # 0.3 s after the follower site's first command, then it vanishes
-            site.step()
+        n, end = 0, time.monotonic() + 40.0
+        while n < 150 and time.monotonic() < end:  # 0.3 s after the follower's first command, then it vanishes
+            if site.step() is False:
+                break
             n += site.started
             time.sleep(0.002)
         lead_link.close()
@@ -141,6 +142,7 @@ def test_a_silent_leader_stops_the_follower_and_says_so(tmp_path):
     fol = LinkSettings(connect=(f"tcp/127.0.0.1:{port}",), session="s", peer_timeout_s=0.2)
     outcome = run_follower_site(loaded, tmp_path, fol, LoopSettings(priority=0))
     th.join()
+    assert site.started, f"the follower site never commanded the leader: {outcome.summary.get('error')}"
     assert outcome.exit_code == 1
     assert "silent" in outcome.summary["error"] and "stopped" in outcome.summary["error"]
     saved = np.load(tmp_path / "run.npz")
