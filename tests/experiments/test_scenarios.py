@@ -33,6 +33,9 @@ def test_shipped_scenario_runs_briefly(name, tmp_path):
     if kind == "ch4-vic":
         assert np.isfinite(s["passivity_margin_min"]) and s["n_steps"] == 100
         return
+    if kind == "ch4-tune-weights":
+        assert np.isfinite(s["default"]["tracking_rms_active"]) and len(s["trials"]) == 3
+        return
     if kind == "ch3-tube":
         assert s["offline"]["n_facets"] >= 8
         assert s["n_infeasible"] == 0
