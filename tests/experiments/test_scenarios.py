@@ -33,6 +33,10 @@ def test_shipped_scenario_runs_briefly(name, tmp_path):
     if kind == "ch4-vic":
         assert np.isfinite(s["passivity_margin_min"]) and s["n_steps"] == 100
         return
+    if kind == "ch2-contextual":
+        assert [e["k_e"] for e in s["train"]] == [0.3, 0.7, 1.5] and s["test"][0]["k_e"] == 1.0
+        assert np.isfinite(s["test"][0]["metric"]) and np.isfinite(s["test"][0]["baseline_metric"])
+        return
     if kind == "ch4-tune-weights":
         assert np.isfinite(s["default"]["tracking_rms_active"]) and len(s["trials"]) == 3
         return

@@ -71,9 +71,11 @@ def active_mask(sc: Ch4Scenario, traj: Trajectory) -> np.ndarray:
     return np.any(beta[:, :-1] < bmax[:-1] - 1e-9, axis=1) | (beta[:, -1] > 1e-12)
 
 
-def evaluate(ctx: RunContext, sc: Ch4TuneScenario, weights: tuple[float, ...], name: str) -> dict[str, Any]:
+def evaluate(
+    ctx: RunContext, sc: Ch4TuneScenario, weights: tuple[float, float, float, float, float], name: str
+) -> dict[str, Any]:
     """One run of the scenario with the filter's weights ``weights``: the objective and the criterion."""
-    trial = replace(sc, passivity=replace(sc.passivity, weights=tuple(weights), compare=False))
+    trial = replace(sc, passivity=replace(sc.passivity, weights=weights, compare=False))
     s = setup(trial)
     rec = ctx.closed_loop(name, s.system, build_vic(trial, s, True), s.n)
     run = finish_run(ctx, trial, s, rec.trajectory({"weights": list(weights)}), name)
