@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from bilateral.errors import InputError
-from bilateral.experiments import load_scenario
+from bilateral.experiments import load_scenario, run_experiment
 from bilateral.learning.bo import BayesianOptimizer, BOSettings
 from bilateral.learning.space import RatioSpace, SearchSpace
 
@@ -105,3 +105,46 @@ def test_proposals_avoid_a_region_that_failed(rng):
 def test_bad_tuning_input_is_named(override, key):
     with pytest.raises(InputError, match=key.replace(".", r"\.")):
         load_scenario("ch2-autotune-sim", [override])
+
+
+# ---------------------------------------------------------------- transfer from the nominal model
+def _bowl(U):
+    return np.sum((np.atleast_2d(U) - 0.3) ** 2, axis=1)
+
+
+def test_prior_mean_carries_what_the_cheap_model_knows():
+    """Catches: the prior mean not added back to the residual GP's predictions (the surrogate would
+    predict the residual's constant far from the two trials), or its gradient left out."""
+    rng = np.random.default_rng(0)
+    bo = BayesianOptimizer(SearchSpace(np.zeros(3), np.ones(3), ("linear",)), BOSettings(n_initial=1), rng)
+    U = rng.uniform(size=(60, 3))
+    bo.set_prior(bo.fit_to(U, _bowl(U)), [np.full(3, 0.3)])
+    assert np.allclose(bo.ask(), 0.3)  # the prior's design comes first
+    for u in (np.full(3, 0.3), np.array([0.9, 0.1, 0.5])):
+        bo.tell(u, float(_bowl(u)[0]))
+    post = bo.fit()
+    probe = np.array([[0.7, 0.7, 0.2], [0.1, 0.5, 0.9]])
+    np.testing.assert_allclose(post.predict(probe)[0], _bowl(probe), atol=0.05)
+    x = np.array([0.6, 0.2, 0.4])
+    m, _, dm, _ = post.predict_with_gradient(x)
+    h = 1e-6
+    num = [(post.predict_with_gradient(x + h * e)[0] - m) / h for e in np.eye(3)]
+    np.testing.assert_allclose(dm, num, rtol=1e-3, atol=1e-6)
+
+
+def test_transfer_runs_the_nominal_model_first():
+    sets = ["tuning.n_trials=4", "tuning.n_initial=2", "tuning.trial_duration=0.3", "tuning.transient=0.1",
+            "tuning.validation_duration=0.3", "tuning.moving_window=0.2", "tuning.n_candidates=200",
+            "tuning.gp_restarts=1", "tuning.transfer=model", "tuning.prior_evaluations=6"]  # fmt: skip
+    s = run_experiment(load_scenario("ch2-autotune-hw", sets)).summary
+    assert s["prior"]["n_evaluations"] == 6 and s["prior"]["best_metric"] > 0
+    assert len(s["trials"]) == 4
+
+
+@pytest.mark.parametrize(
+    "override, field",
+    [("tuning.transfer=maybe", "tuning.transfer"), ("tuning.prior_evaluations=3", "tuning.prior_evaluations")],
+)
+def test_transfer_keys(override, field):
+    with pytest.raises(InputError, match=field):
+        load_scenario("ch2-autotune-hw", ["tuning.transfer=model", override])

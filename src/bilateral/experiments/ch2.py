@@ -16,12 +16,13 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from importlib import resources
 from pathlib import Path
 from typing import Any, ClassVar, Literal
 
 import numpy as np
+import scipy.stats
 
 from bilateral.control.transparency import (
     MixedConstraints,
@@ -37,7 +38,7 @@ from bilateral.experiments.ch2_tuning import TuningSection
 from bilateral.experiments.config import ScenarioBase
 from bilateral.experiments.driver import RunContext
 from bilateral.experiments.registry import register
-from bilateral.experiments.result import timing_summary
+from bilateral.experiments.result import NullReporter, timing_summary
 from bilateral.learning.bo import BayesianOptimizer
 from bilateral.models.teleop1dof import LinearTeleopModel, TeleopParams
 from bilateral.sim.metrics import moving_window_metric, transparency_metric
@@ -360,6 +361,8 @@ def run_autotune(sc: Ch2Scenario, ctx: RunContext) -> None:
     setup = _start(sc, ctx)
     tun = sc.tuning
     bo = BayesianOptimizer(tun.space(), tun, setup.rng_bo)
+    if tun.transfer == "model":
+        ctx.summary["prior"] = transfer_prior(ctx, sc, bo)
     wall0 = time.perf_counter()
     trials: list[dict[str, Any]] = []
     ctx.summary["trials"] = trials
@@ -411,6 +414,31 @@ def run_autotune(sc: Ch2Scenario, ctx: RunContext) -> None:
             **closed_loop_statistics(list(ctx.trajectories.values()), sc.mpc.u_max),
         }
     )
+
+
+def transfer_prior(ctx: RunContext, sc: Ch2Scenario, bo: BayesianOptimizer) -> dict[str, Any]:
+    """``tuning.transfer = "model"``: ``tuning.prior_evaluations`` trials (a Latin hypercube design)
+    on the controller's own nominal model (ideal sensors, no friction, no parameter error), whose GP
+    becomes the tuner's prior mean; its best distinct points are the initial design."""
+    tun, t0 = sc.tuning, time.perf_counter()
+    nominal = replace(sc, truth=TruthSection(dt=sc.truth.dt, input_limit=sc.truth.input_limit))
+    setup, scratch = build(nominal), RunContext(ctx.experiment, nominal, None, NullReporter(), False)
+    setup.system.reset()
+    U = scipy.stats.qmc.LatinHypercube(bo.space.dim, seed=setup.rng_bo).random(tun.prior_evaluations)
+    metrics = []
+    for u in U:
+        phi = tun.weights(bo.space.from_unit(u))
+        metrics.append(run_trial(scratch, setup, phi, tun.trial_duration, tun.transient, name="prior").metric)
+        scratch.trajectories.clear()
+    y = np.log(np.maximum(metrics, 1e-12)) if tun.objective_transform == "log" else np.array(metrics)
+    design: list[np.ndarray] = []
+    for k in np.argsort(y):  # the best points, at least 0.2 apart in the unit cube
+        if len(design) < tun.n_initial and all(np.linalg.norm(U[k] - u) > 0.2 for u in design):
+            design.append(U[k])
+    bo.set_prior(bo.fit_to(U, y), design)
+    k = int(np.argmin(metrics))
+    return {"n_evaluations": len(metrics), "best_phi": tun.weights(bo.space.from_unit(U[k])).tolist(),
+            "best_metric": float(metrics[k]), "wall_time_s": time.perf_counter() - t0}  # fmt: skip
 
 
 def validate(ctx: RunContext, setup: Ch2Setup, phi: np.ndarray) -> list[TrialResult]:

@@ -82,6 +82,8 @@ def validated(ctx: RunContext, sc: Ch2ContextScenario, k_e: float, phi: np.ndarr
 def run_contextual(sc: Ch2ContextScenario, ctx: RunContext) -> None:
     """Tune across the training environments, then answer for each test environment unseen."""
     tun, cx = sc.tuning, sc.context
+    if tun.transfer != "none":
+        raise ConfigError("tuning.transfer", "the contextual tuner has no model prior (set it to 'none')")
     n_total = len(cx.train_k_e) * tun.n_trials
     rng = np.random.default_rng(np.random.SeedSequence([sc.seed, 6]))
     bo = ContextualOptimizer(tun.space(), cx.space(), replace(tun, n_trials=n_total), rng)

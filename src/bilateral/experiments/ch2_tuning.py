@@ -36,6 +36,8 @@ class TuningSection(BOSettings):
     W_M: tuple[float, float, float] = (1500.0, 5.0, 500.0)
     validation_duration: float = 6.0
     moving_window: float = 3.0
+    transfer: Literal["none", "model"] = "none"
+    prior_evaluations: int = 60
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -43,6 +45,13 @@ class TuningSection(BOSettings):
         self.space()
         if not self.abort_metric > 0.0:  # inf: no abort
             raise ConfigError("tuning.abort_metric", f"must be > 0 (inf: off), got {self.abort_metric}")
+        if self.transfer not in ("none", "model"):
+            raise ConfigError("tuning.transfer", f"must be 'none' or 'model', got {self.transfer!r}")
+        if self.transfer == "model" and self.prior_evaluations < 2 * self.n_initial:
+            raise ConfigError(
+                "tuning.prior_evaluations",
+                f"must be >= 2 n_initial ({2 * self.n_initial}), got {self.prior_evaluations}",
+            )
         if self.validation_draws < 1:
             raise ConfigError("tuning.validation_draws", f"must be >= 1, got {self.validation_draws}")
         for n in ("trial_duration", "metric_cap", "validation_duration", "moving_window"):

@@ -10,7 +10,7 @@ sequences them: initial design, then GP fit -> UCB with a linearly decreasing
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 import numpy as np
 
@@ -118,6 +118,28 @@ class Observation:
     failed: bool = False
 
 
+@dataclass(frozen=True)
+class WithPriorMean:
+    """A GP fitted to the residuals ``y - m(u)`` of a prior mean ``m`` (the posterior mean of a
+    cheaper model's GP), seen as the GP of ``y``: the means add up, the spread is the residual's.
+    Its hyperparameters are the residual GP's."""
+
+    residual: GPPosterior
+    prior: GPPosterior
+
+    def __getattr__(self, name: str) -> Any:
+        return getattr(self.residual, name)
+
+    def predict(self, Xs: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        mean, sd = self.residual.predict(Xs)
+        return mean + self.prior.predict(Xs)[0], sd
+
+    def predict_with_gradient(self, x: np.ndarray) -> tuple[float, float, np.ndarray, np.ndarray]:
+        mean, sd, dmean, dsd = self.residual.predict_with_gradient(x)
+        pm, _, dpm, _ = self.prior.predict_with_gradient(x)
+        return mean + pm, sd, dmean + dpm, dsd
+
+
 class BayesianOptimizer:
     """Minimise a noisy black-box function on a :class:`SearchSpace`.
 
@@ -132,6 +154,15 @@ class BayesianOptimizer:
         self.rng = rng
         self.observations: list[Observation] = []
         self._pending_beta: float | None = None
+        self.prior: GPPosterior | None = None
+        self._prior_design: list[np.ndarray] = []
+
+    def set_prior(self, prior: GPPosterior, design: list[np.ndarray]) -> None:
+        """Transfer (multi-fidelity): ``prior`` (a GP over the same unit cube, on the scale this
+        tuner models, e.g. fitted to evaluations of a nominal model) becomes the prior mean of the
+        surrogate, and the unit-cube points ``design`` replace the initial design."""
+        self.prior = prior
+        self._prior_design = [np.clip(np.asarray(u, dtype=float), 0.0, 1.0) for u in design]
 
     @property
     def n_observed(self) -> int:
@@ -147,11 +178,23 @@ class BayesianOptimizer:
     def _untransform(self, value: float) -> float:
         return float(np.exp(value)) if self.settings.objective_transform == "log" else float(value)
 
-    def fit(self) -> GPPosterior:
-        """Fit the surrogate to every observation so far."""
+    def fit(self) -> Any:
+        """Fit the surrogate to every observation so far (to their residuals from the prior mean,
+        with a prior set: :meth:`set_prior`)."""
         if not self.observations:
             raise InputError("tuning", "no observation to fit the surrogate to")
         X, y = self._data()
+        if self.prior is not None:
+            residual = self._fit(X, y - self.prior.predict(X)[0])
+            return WithPriorMean(residual, self.prior)
+        return self._fit(X, y)
+
+    def fit_to(self, U: np.ndarray, y: np.ndarray) -> GPPosterior:
+        """The surrogate's GP (this tuner's hyperparameter bounds and noise prior) fitted to other
+        data: unit-cube points ``U`` and values ``y`` on the scale this tuner models."""
+        return self._fit(np.asarray(U, dtype=float), np.asarray(y, dtype=float))
+
+    def _fit(self, X: np.ndarray, y: np.ndarray) -> GPPosterior:
         s = self.settings
         noise_bounds = s.noise_bounds
         if s.noise_std > 0.0:  # in the units of the normalised observations the GP fits
@@ -174,6 +217,8 @@ class BayesianOptimizer:
         d = self.space.dim
         if i < s.n_initial:
             self._pending_beta = None
+            if i < len(self._prior_design):  # transfer: the prior's best points first
+                return self.space.from_unit(self._prior_design[i])
             if s.initial == "center":
                 u = 0.5 + self.rng.uniform(-s.initial_spread, s.initial_spread, size=d)
             else:
