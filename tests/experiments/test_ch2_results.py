@@ -14,8 +14,15 @@ def sim_summary():
 
 @pytest.fixture(scope="module")
 def hw_summary():
-    loaded = load_scenario("ch2-autotune-hw")
+    """The thesis' protocol on the hardware-like plant: random initial points, no model prior."""
+    loaded = load_scenario("ch2-autotune-hw", ["tuning.transfer=none"])
     return run_experiment(loaded).summary
+
+
+@pytest.fixture(scope="module")
+def hw_transfer_summary():
+    """The shipped default: the nominal model's trials first (prior mean and initial design)."""
+    return run_experiment(load_scenario("ch2-autotune-hw")).summary
 
 
 def test_sim_tuning_improves_transparency(sim_summary):
@@ -33,6 +40,15 @@ def test_hw_tuning_improves_transparency(hw_summary):
     s = hw_summary
     assert len(s["trials"]) == 14
     assert s["validation"]["metric"] <= np.median(s["initial_metrics"]) / 3
+
+
+def test_hw_transfer_avoids_the_cap_without_losing_the_answer(hw_transfer_summary, hw_summary):
+    """With the nominal model's prior no trial hits the metric cap (4 of 14 do without, on this
+    seed), and the validated answer is as good as the thesis protocol's within the draw spread."""
+    s = hw_transfer_summary
+    assert s["prior"]["n_evaluations"] == 60 and len(s["trials"]) == 14
+    assert s["n_capped_trials"] == 0 < hw_summary["n_capped_trials"]
+    assert s["validation"]["metric"] <= 1.5 * hw_summary["validation"]["metric"]
 
 
 @pytest.mark.parametrize("which", ["sim", "hw"])
