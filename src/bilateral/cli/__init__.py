@@ -299,6 +299,9 @@ def bench(name: str | None, json_path: Path | None) -> None:
     for col in ("benchmark", "variant", "median", "p99", "max", "ratio (baseline / this)"):
         table.add_column(col, justify="right")
     for r in records:
+        if "step_time_us" not in r:  # a benchmark of quality, not of speed: its figures are in the JSON
+            table.add_row(r["name"], "see JSON", "", "", "", "")
+            continue
         st = r["step_time_us"]
         table.add_row(r["name"], "this", f"{st['median']:.2f}", f"{st['p99']:.2f}", f"{st['max']:.1f}", "")
         for bn, b in r.get("baselines", {}).items():
