@@ -37,6 +37,9 @@ def test_shipped_scenario_runs_briefly(name, tmp_path):
         assert [e["k_e"] for e in s["train"]] == [0.3, 0.7, 1.5] and s["test"][0]["k_e"] == 1.0
         assert np.isfinite(s["test"][0]["metric"]) and np.isfinite(s["test"][0]["baseline_metric"])
         return
+    if kind == "ch3-tune-design":
+        assert len(s["trials"]) == 3 and "default" in s
+        return
     if kind == "ch4-tune-weights":
         assert np.isfinite(s["default"]["tracking_rms_active"]) and len(s["trials"]) == 3
         return
