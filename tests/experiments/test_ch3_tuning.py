@@ -12,7 +12,7 @@ QUICK = ["duration=0.4", "sml.start=0.1", "tune.n_trials=3", "tune.n_initial=2",
 
 
 def test_design_params_round_the_horizon():
-    assert design_params([0.5, 0.6, 14.6]) == {"lam": 0.5, "rho": 0.6, "N": 15}
+    assert design_params([0.5, 0.1, 14.6]) == {"lam": 0.5, "rho": 0.6, "N": 15}
 
 
 def test_tuned_design_is_the_least_conservative_that_did_not_fail():
@@ -25,12 +25,13 @@ def test_tuned_design_is_the_least_conservative_that_did_not_fail():
         assert s["best"]["montecarlo"]["runs"] == 2
         assert all(t["max_constraint_violation"] <= 0 for t in ok)
     for t in s["trials"]:
-        assert 0.3 <= t["params"]["lam"] <= 0.9 and 10 <= t["params"]["N"] <= 30
+        p = t["params"]
+        assert 0.3 <= p["lam"] <= 0.85 and p["lam"] < p["rho"] < 1.0 and 10 <= p["N"] <= 30
 
 
 def test_a_refused_design_scores_as_failed():
     """A horizon of 1 with a contraction near 1 cannot be designed or kept feasible here: failed, with the reason."""
-    sets = [*QUICK, "tune.bounds_low=[0.89, 0.89, 1.0]", "tune.bounds_high=[0.9, 0.9, 1.4]", "tune.n_trials=2",
+    sets = [*QUICK, "tune.bounds_low=[0.84, 0.1, 1.0]", "tune.bounds_high=[0.85, 0.14, 1.4]", "tune.n_trials=2",
             "tune.n_initial=2"]  # fmt: skip
     s = run_experiment(load_scenario("ch3-tune-design", sets)).summary
     assert all(t["params"]["N"] == 1 for t in s["trials"])
@@ -40,9 +41,9 @@ def test_a_refused_design_scores_as_failed():
 @pytest.mark.parametrize(
     "override, field",
     [
-        ("tune.bounds_low=[0.0, 0.3, 10.0]", "tune.bounds_low"),
-        ("tune.bounds_high=[1.2, 0.9, 30.0]", "tune.bounds_low"),
-        ("tune.bounds_low=[0.3, 0.3, 0.0]", "tune.bounds_low"),
+        ("tune.bounds_low=[0.0, 0.02, 10.0]", "tune.bounds_low"),
+        ("tune.bounds_high=[0.97, 0.3, 30.0]", "tune.bounds_low"),
+        ("tune.bounds_low=[0.3, 0.02, 0.0]", "tune.bounds_low"),
         ("tune.cap=0", "tune.cap"),
         ("tune.montecarlo_runs=-1", "tune.montecarlo_runs"),
     ],

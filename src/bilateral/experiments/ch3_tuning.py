@@ -3,7 +3,8 @@
 The robust design of chapter 3 has parameters the thesis sets by hand: the contraction ``lam`` of
 the LMI that gives ``K``, the contraction ``rho`` of ``P_0`` and the horizon ``N``. A design that
 is too cautious keeps the follower far from its limit. Here the GP-UCB tuner of chapter 2 searches
-``(lam, rho, N)`` (``N`` rounded to an integer) on the scenario (``ch3-sim1``), minimising its
+``(lam, rho - lam, N)`` (``rho`` above ``lam``, as the contractive polytope of ``A + B K`` needs
+to be found in a few iterations; ``N`` rounded to an integer) on the scenario (``ch3-sim1``), minimising its
 *conservatism*: the closest approach to ``x_f_max`` after set-membership learning has started
 (smaller is better). A design that is refused (the LMI or the terminal set has no solution), that
 has an infeasible QP, or that lets the constraint be violated scores as failed (at ``tune.cap`` x
@@ -28,14 +29,17 @@ from bilateral.experiments.result import NullReporter
 from bilateral.learning.bo import BayesianOptimizer, BOSettings
 from bilateral.learning.space import SearchSpace
 
+RHO_MAX = 0.95
+"""``rho = lam + margin`` is clipped here: it must stay a contraction."""
+
 
 @dataclass(frozen=True)
 class DesignTuningSection(BOSettings):
-    """The tuner's settings, the box of ``(lam, rho, N)``, the failed score (``cap`` x ``x_f_max``)
-    and the Monte Carlo check of the best design (``montecarlo_runs``, 0: none)."""
+    """The tuner's settings, the box of ``(lam, rho - lam, N)``, the failed score (``cap`` x
+    ``x_f_max``) and the Monte Carlo check of the best design (``montecarlo_runs``, 0: none)."""
 
-    bounds_low: tuple[float, float, float] = (0.3, 0.3, 10.0)
-    bounds_high: tuple[float, float, float] = (0.9, 0.9, 30.0)
+    bounds_low: tuple[float, float, float] = (0.3, 0.02, 10.0)
+    bounds_high: tuple[float, float, float] = (0.85, 0.3, 30.0)
     cap: float = 1.0
     montecarlo_runs: int = 40
 
@@ -43,8 +47,11 @@ class DesignTuningSection(BOSettings):
         super().__post_init__()
         self.space()
         lo, hi = self.bounds_low, self.bounds_high
-        if not (0.0 < lo[0] and hi[0] < 1.0 and 0.0 < lo[1] and hi[1] < 1.0):
-            raise ConfigError("tune.bounds_low", "lam and rho are contractions: their bounds must lie in (0, 1)")
+        if not (0.0 < lo[0] and hi[0] < RHO_MAX and 0.0 < lo[1]):
+            raise ConfigError(
+                "tune.bounds_low",
+                f"lam is a contraction and rho = lam + margin exceeds it: 0 < lam < {RHO_MAX}, margin > 0",
+            )
         if lo[2] < 1:
             raise ConfigError("tune.bounds_low", f"the horizon N must be >= 1, got {lo[2]}")
         if not self.cap > 0.0:
@@ -63,8 +70,9 @@ class Ch3TuneScenario(Ch3Scenario):
     tune: DesignTuningSection = field(default_factory=DesignTuningSection)
 
 
-def design_params(x: np.ndarray) -> dict[str, Any]:
-    return {"lam": float(x[0]), "rho": float(x[1]), "N": int(round(float(x[2])))}
+def design_params(x: Any) -> dict[str, Any]:
+    """``(lam, rho - lam, N)`` of the search space as the design keys ``lam, rho, N``."""
+    return {"lam": float(x[0]), "rho": min(float(x[0]) + float(x[1]), RHO_MAX), "N": int(round(float(x[2])))}
 
 
 def evaluate(ctx: RunContext, sc: Ch3TuneScenario, params: dict[str, Any], name: str) -> dict[str, Any]:
