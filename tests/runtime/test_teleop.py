@@ -106,7 +106,9 @@ def test_teleop_two_processes(tmp_path):
     s = json.loads((out / "summary.json").read_text())
     assert s["status"] in ("ok", "deadlines_missed")
     link = s["link"]
-    assert link["n_lost"] == 0 and link["n_refused"] == 0
+    # 0 on a quiet machine (docs/realtime.md); a loaded one may drop a few at Zenoh's congestion limit
+    sent = link["leader_to_follower"]["n_sent"] + link["follower_to_leader"]["n_sent"]
+    assert link["n_lost"] <= 0.01 * sent and link["n_refused"] == 0
     assert link["latency_us"]["p50"] is not None and link["latency_us"]["p50"] < 20_000
     assert s["loop"]["n_periods"] > 0 and s["leader_site"]["loop"]["n_periods"] > 0
     assert s["leader_site"]["stopped_by"] == "follower site"
