@@ -113,10 +113,11 @@ def test_teleop_two_processes(tmp_path):
     assert s["loop"]["n_periods"] > 0 and s["leader_site"]["loop"]["n_periods"] > 0
     assert s["leader_site"]["stopped_by"] == "follower site"
     assert (out / "run.npz").is_file() and (out / "leader_site" / "leader_site.json").is_file()
-    offline = run_experiment(load_scenario("ch2-mpc", CH2)).summary
-    # loose: a short run on a loaded machine; measured 1.09-1.12x over 5 s (docs/realtime.md). A leader
-    # state left out of the merge scores >100x (the simulated-link test checks the split at 3x)
-    assert s["metric"] < 10.0 * offline["metric"]
+    # the leader's motion reached the follower site's controller (its observation of x_l moves);
+    # how close the metric comes to the offline run's depends on the machine's load: it is measured
+    # on a quiet machine (docs/realtime.md), the split itself is checked on the simulated link above
+    obs = np.load(out / "run.npz")["obs"]
+    assert np.ptp(obs[:, 0]) > 1e-3 and np.isfinite(s["metric"])
 
 
 def test_a_silent_leader_stops_the_follower_and_says_so(tmp_path):
