@@ -82,13 +82,13 @@ def teleop(
     if importlib.util.find_spec("zenoh") is None:
         _bad_input(InputError("teleop", "needs the 'teleop' extra: pip install 'bilateral[teleop]'"))
     from bilateral.experiments import load_scenario
-    from bilateral.experiments.teleop import make_split
+    from bilateral.experiments.sites import check_two_sites
     from bilateral.runtime import LoopSettings
     from bilateral.runtime.link import LinkSettings
 
     try:
         loaded = load_scenario(scenario, list(overrides), seed)
-        make_split(loaded.experiment.name, loaded.scenario, "follower")
+        check_two_sites(loaded.experiment.name)
         if role != "both" and not session:
             raise InputError("--session", "required with --role leader/follower: both sites must use the same id")
         port = _free_port() if role == "both" and not listen else None
@@ -139,7 +139,6 @@ def _run_sites(
 ) -> None:
     """One site here (``role`` leader or follower), or the follower here and the leader as a second
     process (``both``, which runs ``teleop --role leader`` with ``leader_args``)."""
-    import dataclasses
     import subprocess
 
     from bilateral.experiments.teleop import run_follower_site, run_leader_site
@@ -162,9 +161,7 @@ def _run_sites(
         leader = subprocess.Popen(args)
     reporter = RichReporter(quiet)
     try:
-        outcome = run_follower_site(
-            loaded, out_dir, dataclasses.replace(settings), pacing, reporter, None if no_plots else plot_result
-        )
+        outcome = run_follower_site(loaded, out_dir, settings, pacing, reporter, None if no_plots else plot_result)
     finally:
         if leader is not None:
             try:

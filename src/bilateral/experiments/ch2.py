@@ -297,9 +297,7 @@ def run_trial(
     ctrl.set_weights(phi[:3], phi[3:], P)
     if tun.between_trials == "reset":
         system.reset(t=system.t)
-        n_transient = 0
-    else:
-        n_transient = int(round(transient / Ts))
+    n_transient = transient_steps(sc, transient)
     n_scored = int(round(duration / Ts))
     system.set_operator(setup.operator.draw(setup.rng_operator))
     t0 = time.perf_counter()
@@ -321,8 +319,24 @@ def run_trial(
                 ctrl.set_weights(safe_phi[:3], safe_phi[3:], P)  # type: ignore[index]
     traj = ctx.record(name, rec.trajectory({"phi": phi.tolist(), "n_transient": n_transient, "aborted": aborted}))
     scored = traj.window(n_transient)
-    metric = tun.metric_cap if aborted else transparency_metric(performance_signals(scored), tun.W_M, tun.metric_cap)
+    metric = tun.metric_cap if aborted else scored_metric(tun, scored)
     return TrialResult(phi, metric, traj, n_scored, int(np.sum(traj["fallback"])), time.perf_counter() - t0, aborted)
+
+
+def transient_steps(sc: Ch2Scenario, transient: float) -> int:
+    """Unscored periods before a trial's scored part: none when each trial starts from rest."""
+    return 0 if sc.tuning.between_trials == "reset" else int(round(transient / sc.mpc.Ts))
+
+
+def scored_metric(tun: TuningSection, scored: Trajectory) -> float:
+    """The metric (2.27) of the scored part of a trial, capped."""
+    return transparency_metric(performance_signals(scored), tun.W_M, tun.metric_cap)
+
+
+def report_run(ctx: RunContext, sc: Ch2Scenario, phi: np.ndarray, metric: float, traj: Trajectory) -> None:
+    """The summary and the moving-window metric of one closed-loop run (``ch2-mpc``)."""
+    ctx.extras["moving_window_metric"] = moving_window(sc, traj)
+    ctx.summary.update({"phi": phi.tolist(), "metric": metric, **closed_loop_statistics([traj], sc.mpc.u_max)})
 
 
 def _input_violation(trajs: list[Trajectory], u_max: float) -> float:
@@ -475,10 +489,7 @@ def run_mpc(sc: Ch2Scenario, ctx: RunContext) -> None:
     # a single run follows the trial protocol, with the [run] durations
     res = run_trial(ctx, setup, phi, sc.run.duration, sc.run.transient, name="run", P=np.array(sc.mpc.P))
     ctx.reporter.advance("closed loop", metric=res.metric)
-    ctx.extras["moving_window_metric"] = moving_window(sc, res.trajectory)
-    ctx.summary.update(
-        {"phi": phi.tolist(), "metric": res.metric, **closed_loop_statistics([res.trajectory], sc.mpc.u_max)}
-    )
+    report_run(ctx, sc, phi, res.metric, res.trajectory)
 
 
 QUICK = (

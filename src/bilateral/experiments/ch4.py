@@ -342,12 +342,12 @@ def progress(ctx: RunContext, name: str):
     return lambda k: reporter.advance(name) if k % PROGRESS_STEPS == PROGRESS_STEPS - 1 else None
 
 
-def simulate(ctx: RunContext, sc: Ch4Scenario, enabled: bool, name: str) -> Ch4Run:
-    """One closed loop of both 3-DoF robots, with the passivity filter on or off."""
+def simulate(ctx: RunContext, sc: Ch4Scenario, enabled: bool, name: str, ticks: bool = True) -> Ch4Run:
+    """One closed loop of both 3-DoF robots, the filter on or off (``ticks``: advance the progress bar)."""
     s = setup(sc)
     ctrl = build_vic(sc, s, enabled)
-    rec = ctx.closed_loop(name, s.system, ctrl, s.n, Recorder(s.n), on_step=progress(ctx, name))
-    return finish_run(ctx, sc, s, rec.trajectory({"filter": enabled}), name)
+    rec = ctx.closed_loop(name, s.system, ctrl, s.n, Recorder(s.n), on_step=progress(ctx, name) if ticks else None)
+    return finish_run(ctx, sc, s, rec.trajectory({"filter": enabled, "weights": list(sc.passivity.weights)}), name)
 
 
 def finish_run(ctx: RunContext, sc: Ch4Scenario, s: Setup, traj: Trajectory, name: str) -> Ch4Run:

@@ -20,7 +20,7 @@ import numpy as np
 
 from bilateral.control.impedance.passivity import expand_gains
 from bilateral.errors import ConfigError
-from bilateral.experiments.ch4 import QUICK, Ch4Scenario, build_vic, finish_run, setup
+from bilateral.experiments.ch4 import QUICK, Ch4Scenario, simulate
 from bilateral.experiments.ch4_energy import energy_metrics
 from bilateral.experiments.driver import RunContext
 from bilateral.experiments.registry import register
@@ -76,9 +76,7 @@ def evaluate(
 ) -> dict[str, Any]:
     """One run of the scenario with the filter's weights ``weights``: the objective and the criterion."""
     trial = replace(sc, passivity=replace(sc.passivity, weights=weights, compare=False))
-    s = setup(trial)
-    rec = ctx.closed_loop(name, s.system, build_vic(trial, s, True), s.n)
-    run = finish_run(ctx, trial, s, rec.trajectory({"weights": list(weights)}), name)
+    run = simulate(ctx, trial, True, name, ticks=False)
     t = run.trajectory
     err = np.sum((t["x_l"] - t["x_f"]) ** 2, axis=1)
     mask = active_mask(trial, t)

@@ -17,7 +17,6 @@ from bilateral.errors import InputError
 from bilateral.experiments import ch2, ch4, ch4_delay
 from bilateral.experiments.driver import RunContext
 from bilateral.models.robot3dof import TaskSpaceTerms
-from bilateral.sim.metrics import transparency_metric
 from bilateral.sim.simulator import Trajectory
 
 Payload = dict[str, np.ndarray]
@@ -67,8 +66,7 @@ class Ch2Sites:
         self.phi = phi
         self.system, self.controller, self.Ts = setup.system, setup.controller, sc.mpc.Ts
         self._held = np.zeros(2)
-        reset = sc.tuning.between_trials == "reset"
-        self.n_transient = 0 if reset else int(round(sc.run.transient / self.Ts))
+        self.n_transient = ch2.transient_steps(sc, sc.run.transient)
         self.n_periods = self.n_transient + int(round(sc.run.duration / self.Ts))
 
     def leader_state(self, obs: np.ndarray, signals: dict[str, Any]) -> Payload:
@@ -102,14 +100,9 @@ class Ch2Sites:
     safe_follower = safe_leader
 
     def results(self, ctx: RunContext, traj: Trajectory) -> None:
-        sc, tun = self.sc, self.sc.tuning
         traj = ctx.record(self.name, Trajectory(traj.signals, {"n_transient": self.n_transient}))
-        scored = traj.window(self.n_transient)
-        metric = transparency_metric(ch2.performance_signals(scored), tun.W_M, tun.metric_cap)
-        ctx.extras["moving_window_metric"] = ch2.moving_window(sc, traj)
-        ctx.summary.update(
-            {"phi": self.phi.tolist(), "metric": metric, **ch2.closed_loop_statistics([traj], sc.mpc.u_max)}
-        )
+        metric = ch2.scored_metric(self.sc.tuning, traj.window(self.n_transient))
+        ch2.report_run(ctx, self.sc, self.phi, metric, traj)
 
 
 TERMS = ("x", "xd", "H", "Cxd", "g", "J", "H_q", "g_q", "D", "q", "qd", "B")
@@ -249,13 +242,23 @@ class Ch4DelaySites(Ch4Sites):
         ch4_delay.summarise_runs(ctx, self.delay_sc, runs)
 
 
+TWO_SITE_EXPERIMENTS = (ch2.MPC.name, ch4.VIC.name, ch4_delay.DELAY.name)
+
+
+def check_two_sites(experiment: str) -> None:
+    """Refuse, before anything is built, an experiment that has no two-site split."""
+    if experiment not in TWO_SITE_EXPERIMENTS:
+        raise InputError(
+            "scenario",
+            f"experiment {experiment!r} has no two-site mode (teleop runs {', '.join(TWO_SITE_EXPERIMENTS)})",
+        )
+
+
 def make_split(experiment: str, scenario: Any, robot: str) -> SiteSplit:
     """The split of a registered experiment for one site (``robot``: which robot lives there)."""
+    check_two_sites(experiment)
     if experiment == ch2.MPC.name:
         return Ch2Sites(scenario)
     if experiment == ch4.VIC.name:
         return Ch4Sites(scenario, robot)
-    if experiment == ch4_delay.DELAY.name:
-        return Ch4DelaySites(scenario, robot)
-    names = (ch2.MPC.name, ch4.VIC.name, ch4_delay.DELAY.name)
-    raise InputError("scenario", f"experiment {experiment!r} has no two-site mode (teleop runs {', '.join(names)})")
+    return Ch4DelaySites(scenario, robot)

@@ -38,7 +38,7 @@ from bilateral.errors import BilateralError
 from bilateral.experiments.config import LoadedScenario
 from bilateral.experiments.driver import Plotter, RunContext, RunOutcome, run_to_dir
 from bilateral.experiments.result import Reporter
-from bilateral.experiments.sites import Payload, SiteSplit, make_split
+from bilateral.experiments.sites import Payload, SiteSplit, check_two_sites, make_split
 from bilateral.runtime.link import LinkSettings, ZenohLink
 from bilateral.runtime.loop import LoopSettings, RealtimeLoop
 from bilateral.runtime.wire import Kind
@@ -130,7 +130,7 @@ class FollowerSite:
 
 def link_summary(link: ZenohLink, report: dict[str, Any] | None) -> dict[str, Any]:
     """``link``: both directions, each direction's loss counted against what its sender sent."""
-    link.receive(link.stats.last_seq)  # count what arrived while the run was closing
+    link.receive(0.0)  # count what arrived while the run was closing
     peer = (report or {}).get("link", {})
     l2f = link.stats.received(peer_sent=peer.get("n_sent"))
     f2l = dict(peer.get("received", {}))
@@ -183,7 +183,7 @@ def run_follower_site(
     plotter: Plotter | None = None,
 ) -> RunOutcome:
     """The follower site of ``bilateral teleop``: writes ``summary.json`` into ``out_dir``."""
-    make_split(loaded.experiment.name, loaded.scenario, "follower")  # refuse early what has no split
+    check_two_sites(loaded.experiment.name)
     experiment = replace(loaded.experiment, run=follower_run(settings), realtime=True)
     return run_to_dir(replace(loaded, experiment=experiment), out_dir, reporter, plotter, realtime=pacing)
 

@@ -170,8 +170,7 @@ class Pacer:
         self.period_ns = int(round(settings.period * 1e9))
         self.stats = LoopStats(settings.period)
         self._deadline = 0
-        self._woke = 0
-        self._last_wake: int | None = None
+        self._woke: int | None = None  # the last wake of this schedule (None: none yet)
         self._restore: list[Callable[[], None]] = []
 
     # ---------------------------------------------------------- real-time options
@@ -232,7 +231,7 @@ class Pacer:
         else:
             lead = now + self.period_ns // 5 - phase_ns
             self._deadline = phase_ns + -(-lead // self.period_ns) * self.period_ns
-        self._last_wake = None
+        self._woke = None
 
     def wait(self) -> int:
         """Wait for the next deadline; return how many whole periods were skipped before it
@@ -254,16 +253,16 @@ class Pacer:
             self._deadline = deadline
         st = self.stats
         st.wake_us.append((now - deadline) * 1e-3)
-        if self._last_wake is not None:
-            st.period_us.append((now - self._last_wake) * 1e-3)
-        self._last_wake = self._woke = now
+        if self._woke is not None:
+            st.period_us.append((now - self._woke) * 1e-3)
+        self._woke = now
         return int(skipped)
 
     def done(self) -> None:
         """End the period's work: record its execution time and whether it overran."""
         now = time.perf_counter_ns()
         self._deadline += self.period_ns
-        self.stats.exec_us.append((now - self._woke) * 1e-3)
+        self.stats.exec_us.append((now - (self._woke or now)) * 1e-3)
         self.stats.overrun.append(now > self._deadline)
 
 
