@@ -1,55 +1,79 @@
-"""Benchmark: the chapter-2 tuner against peer optimisers on the identical objective (slow: run by name).
+"""Benchmark: the chapter-2 tuner's reliability grid, and peer optimisers on the identical objective
+(slow: run by name).
 
 Cases: ``ch2-autotune-sim`` on three plants ((k_e, b_e) = (0.7, 0), (2.1, 0.004), (0.3, 0.001)) x
-seeds 0-7. For every case and every method the objective is the same: weights ``phi`` are run from
-rest for ``tuning.trial_duration`` on the case's next operator draw and scored by (2.27) (capped at
-``tuning.metric_cap``); every method gets the same 9 evaluations on the same draws (a fresh set-up
-from the case's seed), and its answer is validated from rest on the same two further draws.
+seeds 0-7, and ``ch2-autotune-hw`` seeds 0-3. The scenario's own tuner (``bilateral``) runs as two
+campaigns through the campaign engine, with its shipped settings. For every case and every peer the
+objective is the same as the tuner's: weights ``phi`` are run from rest for
+``tuning.trial_duration`` on the case's next operator draw and scored by (2.27) (capped at
+``tuning.metric_cap``); each method gets the scenario's ``tuning.n_trials`` evaluations (9 in
+simulation, 14 on the hardware-like plant) on the same draws, and its answer is validated from rest
+on the same two further draws. (The hardware-like scenario's model prior is simulation of the
+controller's nominal model, not trials on the plant; the peers do not get it.)
 
-Methods: ``bilateral`` (the scenario's tuner: ratio space, noise prior, evaluated answer),
-``bayes_opt`` (bayesian-optimization with its defaults on log10-scaled bounds), ``bayes_opt_log``
-(the same modelling log(metric)), ``optuna_tpe`` (TPE, 3 start-up trials), ``random`` (uniform in
-the log box), and ``reference``: the fixed weights Q = (1e4, 0.1, 1e4), R = (1, 1), validated only
-(about the floor on these plants). Reported per method: pass rate (validation <= 0.1 and <= 0.2 x
-the median of the first 3 evaluations), median validation, share of cases <= 1e-4, share of
-evaluations at the cap. The peers are in the ``bench`` extra.
+``achievable`` is the best of a fixed grid of 81 weights (ratios ``Q_1/R_1, Q_3/R_1`` in
+{1e2, 1e3, 1e4}, ``Q_2/R_1`` in {0.01, 0.1, 1}, ``R_2/R_1`` in {0.1, 1, 10}) on the same validation
+draws: each weight run on the first draw, the best three on the second too, the lowest mean of
+those three. Every validation is reported against it (``ratio_to_achievable``).
 
-Run: ``bilateral bench tuner`` (about 5 minutes on 2 cores) or ``python benchmarks/bench_tuner.py``.
+Peers: ``bayes_opt`` (bayesian-optimization with its defaults on log10-scaled bounds),
+``bayes_opt_log`` (the same modelling log(metric)), ``optuna_tpe`` (TPE, 3 start-up trials),
+``random`` (uniform in the log box); and ``reference``: the fixed weights Q = (1e4, 0.1, 1e4),
+R = (1, 1), validated only. Reported per method and grid: pass rate (validation <= 0.1 and <= 0.2 x
+the median of the first 3 evaluations), median validation and validation / achievable, the share
+of cases at or below 1e-4 and within 2x achievable, and the share of evaluations capped or aborted.
+The peers are in the ``bench`` extra.
+
+Run: ``bilateral bench tuner`` (about 15 minutes on 2 cores) or ``python benchmarks/bench_tuner.py``.
 """
 
 from __future__ import annotations
 
+import itertools
 import json
 import math
+import tempfile
 import time
+from pathlib import Path
+from typing import Any
 
 import numpy as np
 from joblib import Parallel, delayed
 
+from bilateral.campaigns import build_campaign, execute
 from bilateral.experiments import ch2, load_scenario
 from bilateral.experiments.driver import RunContext
 from bilateral.experiments.result import NullReporter, machine_info
-from bilateral.learning.bo import BayesianOptimizer
 
 SLOW = True
-PLANTS = ((0.7, 0.0), (2.1, 0.004), (0.3, 0.001))
-SEEDS = range(8)
-BUDGET = 9
+GRIDS = {
+    "sim": ("ch2-autotune-sim", {"plant.k_e": [0.7, 2.1, 0.3], "plant.b_e": [0.0, 0.004, 0.001]}, range(8)),
+    "hw": ("ch2-autotune-hw", {}, range(4)),
+}
 LOG_LOW = np.log10([1.0, 1e-3, 1.0, 1.0, 1.0])  # the bounds (2.28) on a log scale (zero lower bounds raised)
 LOG_HIGH = np.log10([1e4, 10.0, 1e4, 1e3, 1e3])
 REFERENCE = np.array([1e4, 0.1, 1e4, 1.0, 1.0])
+GRID = [
+    (q1, q2, q3, r2)
+    for q1, q2, q3, r2 in itertools.product((1e2, 1e3, 1e4), (1e-2, 0.1, 1.0), (1e2, 1e3, 1e4), (0.1, 1.0, 10.0))
+]
+
+
+def grid_weights() -> list[np.ndarray]:
+    """The fixed grid's ratios as weights, with ``min(R_1, R_2) = 1``."""
+    return [np.array([q1, q2, q3, 1.0, r2]) * max(1.0, 1.0 / r2) for q1, q2, q3, r2 in GRID]
 
 
 class Case:
-    """One plant and seed: a fresh set-up per method, so every method sees the same draws."""
+    """One scenario, plant and seed: a fresh set-up per method, so every method sees the same draws."""
 
-    def __init__(self, k_e: float, b_e: float, seed: int) -> None:
-        overrides = [f"plant.k_e={k_e}", f"plant.b_e={b_e}"]
-        self.loaded = load_scenario("ch2-autotune-sim", overrides, seed)
+    def __init__(self, scenario: str, overrides: list[str], seed: int) -> None:
+        self.loaded = load_scenario(scenario, overrides, seed)
         self.sc = self.loaded.scenario
-        self.label = {"k_e": k_e, "b_e": b_e, "seed": seed}
+        self.budget = self.sc.tuning.n_trials
 
-    def session(self):
+    def session(self) -> tuple[Any, Any]:
+        """``(evaluate, validate)``: each call runs the next operator draw from rest."""
         setup = ch2.build(self.sc)
         setup.system.reset()
         ctx = RunContext(self.loaded.experiment, self.sc, None, NullReporter(), False)
@@ -60,30 +84,37 @@ class Case:
             ctx.trajectories.clear()
             return metric
 
+        self._setup = setup
         return (lambda phi: run(phi, tun.trial_duration)), (lambda phi: run(phi, tun.validation_duration))
 
+    def validator(self) -> Any:
+        """``validate(phi, j)``: ``phi`` on validation draw ``j`` (the draws after the trials')."""
+        _, validate = self.session()
+        rng = self._setup.rng_operator
+        for _ in range(self.budget):
+            self._setup.operator.draw(rng)
+        state = rng.bit_generator.state
 
-def _log_box(x: np.ndarray) -> np.ndarray:
-    return 10.0 ** (LOG_LOW + np.asarray(x) * (LOG_HIGH - LOG_LOW))
+        def on_draw(phi: np.ndarray, j: int) -> float:
+            rng.bit_generator.state = state
+            for _ in range(j):
+                self._setup.operator.draw(rng)
+            return float(validate(phi))
+
+        return on_draw
 
 
-def run_bilateral(case: Case, evaluate, rng: np.random.Generator) -> np.ndarray:
-    tun = case.sc.tuning
-    bo = BayesianOptimizer(tun.space(), tun, rng)
-    for _ in range(BUDGET):
-        x = bo.ask()
-        m = evaluate(tun.weights(x))
-        bo.tell(x, m, failed=m >= tun.metric_cap)
-    return tun.weights(bo.answer()[0])
+def _log_box(x: Any) -> np.ndarray:
+    return np.asarray(10.0 ** (LOG_LOW + np.asarray(x) * (LOG_HIGH - LOG_LOW)))
 
 
-def run_bayes_opt(case: Case, evaluate, rng: np.random.Generator, log_metric: bool) -> np.ndarray:
+def run_bayes_opt(case: Case, evaluate: Any, rng: np.random.Generator, log_metric: bool) -> np.ndarray:
     from bayes_opt import BayesianOptimization
 
     names = [f"x{i}" for i in range(5)]
     opt = BayesianOptimization(f=None, pbounds={n: (0.0, 1.0) for n in names}, random_state=int(rng.integers(2**31)),
                                verbose=0, allow_duplicate_points=True)  # fmt: skip
-    for _ in range(BUDGET):
+    for _ in range(case.budget):
         p = opt.suggest()
         m = evaluate(_log_box([p[n] for n in names]))
         opt.register(p, -math.log(max(m, 1e-12)) if log_metric else -m)
@@ -91,22 +122,22 @@ def run_bayes_opt(case: Case, evaluate, rng: np.random.Generator, log_metric: bo
     return _log_box([best[n] for n in names])
 
 
-def run_optuna(case: Case, evaluate, rng: np.random.Generator) -> np.ndarray:
+def run_optuna(case: Case, evaluate: Any, rng: np.random.Generator) -> np.ndarray:
     import optuna
 
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     sampler = optuna.samplers.TPESampler(n_startup_trials=3, seed=int(rng.integers(2**31)))
     study = optuna.create_study(sampler=sampler)
-    for _ in range(BUDGET):
+    for _ in range(case.budget):
         trial = study.ask()
         x = [trial.suggest_float(f"x{i}", 0.0, 1.0) for i in range(5)]
         study.tell(trial, evaluate(_log_box(x)))
     return _log_box([study.best_params[f"x{i}"] for i in range(5)])
 
 
-def run_random(case: Case, evaluate, rng: np.random.Generator) -> np.ndarray:
-    best, best_m = None, math.inf
-    for _ in range(BUDGET):
+def run_random(case: Case, evaluate: Any, rng: np.random.Generator) -> np.ndarray:
+    best, best_m = REFERENCE, math.inf
+    for _ in range(case.budget):
         phi = _log_box(rng.uniform(size=5))
         m = evaluate(phi)
         if m < best_m:
@@ -114,8 +145,7 @@ def run_random(case: Case, evaluate, rng: np.random.Generator) -> np.ndarray:
     return best
 
 
-METHODS = {
-    "bilateral": run_bilateral,
+PEERS = {
     "bayes_opt": lambda c, e, r: run_bayes_opt(c, e, r, False),
     "bayes_opt_log": lambda c, e, r: run_bayes_opt(c, e, r, True),
     "optuna_tpe": run_optuna,
@@ -123,53 +153,121 @@ METHODS = {
 }
 
 
-def one_case(k_e: float, b_e: float, seed: int) -> dict:
-    case = Case(k_e, b_e, seed)
+def achievable(case: Case) -> dict[str, Any]:
+    """The best of :data:`GRID` on the case's validation draws (screened on the first)."""
+    on_draw = case.validator()
+    first = sorted((on_draw(phi, 0), i, phi) for i, phi in enumerate(grid_weights()))
+    best = min((0.5 * (m + on_draw(phi, 1)), i, phi) for m, i, phi in first[:3])
+    return {"metric": best[0], "phi": best[2].tolist(), "n_weights": len(GRID)}
+
+
+def peers_case(scenario: str, overrides: list[str], seed: int) -> dict[str, Any]:
+    """Every peer, the fixed reference and the achievable grid on one case."""
+    case = Case(scenario, overrides, seed)
     cap = case.sc.tuning.metric_cap
-    out = dict(case.label)
-    for name, method in METHODS.items():
+    out: dict[str, Any] = {"scenario": scenario, "overrides": overrides, "seed": seed}
+    for name, method in PEERS.items():
         seen: list[float] = []
         evaluate, validate = case.session()
 
-        def counted(phi, evaluate=evaluate, seen=seen):
-            m = evaluate(phi)
-            seen.append(m)
-            return m
+        def counted(phi: np.ndarray, evaluate: Any = evaluate, seen: list[float] = seen) -> float:
+            seen.append(evaluate(phi))
+            return seen[-1]
 
         t0 = time.perf_counter()
         phi = method(case, counted, np.random.default_rng(seed))
-        val = float(np.mean([validate(phi) for _ in range(2)]))
-        out[name] = {"validation": val, "initial_median": float(np.median(seen[:3])), "n_capped": sum(m >= cap for m in seen),
-                     "wall_time_s": time.perf_counter() - t0}  # fmt: skip
-    evaluate, validate = case.session()
-    for _ in range(BUDGET):  # use up the evaluations' draws, so that the validation draws are the methods'
-        evaluate(REFERENCE)
-    out["reference"] = {"validation": float(np.mean([validate(REFERENCE) for _ in range(2)]))}
+        metrics = [float(validate(phi)) for _ in range(2)]
+        out[name] = {"validation": float(np.mean(metrics)), "metrics": metrics, "phi": np.asarray(phi).tolist(),
+                     "initial_median": float(np.median(seen[:3])), "n_capped": int(sum(m >= cap for m in seen)),
+                     "n_aborted": 0, "n_evaluations": len(seen), "wall_time_s": time.perf_counter() - t0}  # fmt: skip
+    on_draw = case.validator()
+    out["reference"] = {"validation": float(np.mean([on_draw(REFERENCE, j) for j in range(2)]))}
+    out["achievable"] = achievable(case)
     return out
 
 
-def summarise(rows: list[dict]) -> dict:
+def tuner_campaign(grid: str, out: Path) -> list[dict[str, Any]]:
+    """The scenario's tuner over one grid, through the campaign engine: one row per case."""
+    scenario, zipped, seeds = GRIDS[grid]
+    campaign = build_campaign(
+        scenario, fixed=[], grid={}, zipped=zipped, seeds=list(seeds), collect=["validation.metric"]
+    )
+    run = execute(campaign, out / grid, trajectories=False)
+    rows = []
+    for r in run.rows:
+        s = json.loads((out / grid / r["id"] / "summary.json").read_text())
+        rows.append({"overrides": r["overrides"], "seed": r["seed"], "status": s["status"],
+                     "validation": s["validation"]["metric"], "metrics": s["validation"]["metrics"],
+                     "phi": s["gp_minimizer"]["phi"], "initial_median": float(np.median(s["initial_metrics"])),
+                     "n_capped": s["n_capped_trials"], "n_aborted": s["n_aborted_trials"],
+                     "n_evaluations": len(s["trials"]), "wall_time_s": r["wall_time_s"]})  # fmt: skip
+    return rows
+
+
+def summarise(cases: list[dict[str, Any]]) -> dict[str, Any]:
     out = {}
-    for name in [*METHODS, "reference"]:
-        v = np.array([r[name]["validation"] for r in rows])
-        res = {"median_validation": float(np.median(v)), "share_at_or_below_1e-4": float(np.mean(v <= 1e-4))}
+    ach = np.array([c["achievable"]["metric"] for c in cases])
+    for name in ["bilateral", *PEERS, "reference"]:
+        v = np.array([c[name]["validation"] for c in cases])
+        res = {
+            "median_validation": float(np.median(v)),
+            "median_ratio_to_achievable": float(np.median(v / ach)),
+            "share_at_or_below_1e-4": float(np.mean(v <= 1e-4)),
+            "share_within_2x_achievable": float(np.mean(v <= 2.0 * ach)),
+        }
         if name != "reference":
-            init = np.array([r[name]["initial_median"] for r in rows])
-            res["pass_rate"] = float(np.mean((v <= 0.1) & (v <= 0.2 * init)))
-            res["capped_share"] = float(sum(r[name]["n_capped"] for r in rows) / (BUDGET * len(rows)))
+            init = np.array([c[name]["initial_median"] for c in cases])
+            n_eval = sum(c[name]["n_evaluations"] for c in cases)
+            res["n_passed"] = int(np.sum((v <= 0.1) & (v <= 0.2 * init)))
+            res["pass_rate"] = res["n_passed"] / len(cases)
+            res["capped_share"] = sum(c[name]["n_capped"] for c in cases) / n_eval
+            res["capped_or_aborted_share"] = sum(c[name]["n_capped"] + c[name]["n_aborted"] for c in cases) / n_eval
         out[name] = res
+    out["achievable"] = {"median": float(np.median(ach))}
     return out
 
 
-def run(jobs: int = 2) -> dict:
+def table(methods: dict[str, dict[str, Any]], n_cases: dict[str, int]) -> dict[str, Any]:
+    cols = [
+        "grid",
+        "method",
+        "passed",
+        "median val.",
+        "median / achievable",
+        "<= 1e-4",
+        "<= 2x achievable",
+        "capped or aborted",
+    ]
+    rows = []
+    for grid, by_method in methods.items():
+        for name, m in by_method.items():
+            if name == "achievable":
+                continue
+            tuned = "pass_rate" in m  # the fixed reference is validated only
+            rows.append([grid, name, f"{m['n_passed']}/{n_cases[grid]}" if tuned else "-",
+                         f"{m['median_validation']:.2e}", f"{m['median_ratio_to_achievable']:.2f}",
+                         f"{m['share_at_or_below_1e-4']:.0%}", f"{m['share_within_2x_achievable']:.0%}",
+                         f"{m['capped_or_aborted_share']:.1%}" if tuned else "-"])  # fmt: skip
+    return {"title": "tuner reliability (validation from rest on two draws)", "columns": cols, "rows": rows}
+
+
+def run(jobs: int = 2) -> dict[str, Any]:
     t0 = time.perf_counter()
-    rows = Parallel(n_jobs=jobs)(delayed(one_case)(k, b, s) for k, b in PLANTS for s in SEEDS)
+    cases: dict[str, list[dict[str, Any]]] = {}
+    with tempfile.TemporaryDirectory() as tmp:
+        for grid, (scenario, zipped, seeds) in GRIDS.items():
+            tuned = tuner_campaign(grid, Path(tmp))
+            points = [(scenario, r["overrides"], r["seed"]) for r in tuned]
+            peers = Parallel(n_jobs=jobs)(delayed(peers_case)(*p) for p in points)
+            cases[grid] = [{**p, "bilateral": t} for p, t in zip(peers, tuned, strict=True)]
+    methods = {grid: summarise(c) for grid, c in cases.items()}
+    methods["all"] = summarise(cases["sim"] + cases["hw"])
     return {
         "name": "tuner",
         "machine": machine_info(),
-        "methods": summarise(rows),
-        "cases": rows,
-        "budget": BUDGET,
+        "methods": methods,
+        "table": table(methods, {g: len(c) for g, c in cases.items()} | {"all": sum(map(len, cases.values()))}),
+        "cases": cases,
         "wall_time_s": time.perf_counter() - t0,
         "note": "identical objective, budget and draws for every method; validation from rest on two draws",
     }

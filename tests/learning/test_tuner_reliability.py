@@ -148,3 +148,84 @@ def test_transfer_runs_the_nominal_model_first():
 def test_transfer_keys(override, field):
     with pytest.raises(InputError, match=field):
         load_scenario("ch2-autotune-hw", ["tuning.transfer=model", override])
+
+
+# ---------------------------------------------------------------- trust region
+def test_acquisition_optimiser_respects_its_box():
+    """A correlated bowl ``(u - a)' A (u - a)``, ``a = (0.9, 0.2)``, ``A = [[2, 1.5], [1.5, 2]]``, on the
+    box [0.2, 0.5] x [0.1, 0.6]: by hand, u_1 = 0.5 on its bound and then 3 (0.5 - 0.9) +
+    4 (u_2 - 0.2) = 0 gives u_2 = 0.5 (clipping the free minimiser would give (0.5, 0.2)).
+    Catches: the box's bounds not passed to L-BFGS-B, the candidates drawn in the whole cube."""
+    from bilateral.learning.optimize import optimize_acquisition
+
+    a, A = np.array([0.9, 0.2]), np.array([[2.0, 1.5], [1.5, 2.0]])
+
+    def f(U):
+        D = np.atleast_2d(U) - a
+        return np.einsum("ij,jk,ik->i", D, A, D)
+
+    def fg(u):
+        return float(f(u)[0]), 2.0 * A @ (u - a)
+
+    box = (np.array([0.2, 0.1]), np.array([0.5, 0.6]))
+    opt = optimize_acquisition(f, fg, 2, np.random.default_rng(0), 200, 4, extra_starts=a[None, :], box=box)
+    np.testing.assert_allclose(opt.x, [0.5, 0.5], atol=1e-6)
+
+
+def _clustered_bo(trust_region: float) -> BayesianOptimizer:
+    """Six flat observations around the centre: the plain UCB's proposal is an untried corner."""
+    s = BOSettings(n_trials=10, n_initial=6, gp_restarts=1, trust_region=trust_region)
+    bo = BayesianOptimizer(SearchSpace(np.zeros(3), np.ones(3), ("linear",)), s, np.random.default_rng(1))
+    for u in np.random.default_rng(2).uniform(0.4, 0.6, size=(6, 3)):
+        bo.tell(u, 1.0 + 0.01 * float(np.sum(u)))
+    return bo
+
+
+def test_trust_region_keeps_proposals_near_the_incumbent():
+    """Catches: the trust box ignored (the proposal jumps to a corner, as the plain UCB's does), or
+    centred anywhere but on the evaluated point with the lowest posterior mean."""
+    plain = _clustered_bo(0.0).ask()
+    assert min(np.max(np.abs(plain - o.u)) for o in _clustered_bo(0.0).observations) > 0.2
+    bo = _clustered_bo(0.1)
+    post = bo.fit()
+    low, high = bo.trust_box(post)
+    centre = bo.observations[bo.lowest_mean(post)].u
+    np.testing.assert_allclose(high - low, 0.2)
+    np.testing.assert_allclose(0.5 * (low + high), centre)
+    x = bo.ask()
+    assert min(np.max(np.abs(x - o.u)) for o in bo.observations) <= 0.1 + 1e-9
+
+
+def test_trust_region_avoids_the_failing_edges_of_the_box():
+    """A known constrained problem: every evaluation within 0.1 of the cube's faces fails at the
+    cap (as Q_1 = 0 or Q_3 = 0 does for the MPC), the optimum sits inside at (0.7, 0.7, 0.7). Over
+    five seeds of 9 proposals each, the trust region fails a few times where the plain UCB, drawn
+    to the corners, fails in most proposals, and its answers lie closer to the optimum.
+    Catches: the trust region switched off."""
+
+    def f(u):
+        return 10.0 if np.any(u < 0.1) or np.any(u > 0.9) else float(np.sum((u - 0.7) ** 2)) + 1e-3
+
+    failures, answers = {}, {}
+    for tr in (0.0, 0.15):
+        n, found = 0, []
+        for seed in range(5):
+            s = BOSettings(n_trials=12, n_initial=3, initial_spread=0.2, gp_restarts=1, objective_transform="log",
+                           noise_std=0.1, answer="evaluated", trust_region=tr, n_candidates=500)  # fmt: skip
+            bo = BayesianOptimizer(SearchSpace(np.zeros(3), np.ones(3), ("linear",)), s, np.random.default_rng(seed))
+            for _ in range(12):
+                x = bo.ask()
+                m = f(x)
+                bo.tell(x, m, failed=m >= 10.0)
+                n += m >= 10.0
+            found.append(f(bo.answer()[0]))
+        failures[tr], answers[tr] = n, float(np.median(found))
+    assert failures[0.15] <= 6 < 20 <= failures[0.0], failures
+    assert answers[0.15] < answers[0.0], answers
+
+
+def test_trust_region_is_checked():
+    with pytest.raises(InputError, match=r"trust_region"):
+        BOSettings(trust_region=-0.1)
+    with pytest.raises(InputError, match=r"tuning\.trust_region"):
+        load_scenario("ch2-autotune-sim", ["tuning.trust_region=nan"])

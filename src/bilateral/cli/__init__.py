@@ -309,6 +309,14 @@ def bench(name: str | None, json_path: Path | None) -> None:
                 "", bn, f"{b['median']:.2f}", f"{b['p99']:.2f}", f"{b['max']:.1f}", f"{r['ratio_to_baseline'][bn]:.3g}"
             )
     Console().print(table)
+    for r in records:  # a benchmark's own table of results
+        if "table" in r:
+            own = Table(title=r["table"]["title"])
+            for col in r["table"]["columns"]:
+                own.add_column(col, justify="right")
+            for row in r["table"]["rows"]:
+                own.add_row(*row)
+            Console().print(own)
     if json_path is None:
         json_path = Path("runs") / f"bench-{_dt.datetime.now().strftime('%Y%m%d-%H%M%S')}.json"
     write_json(json_path, {"benchmarks": records})

@@ -64,6 +64,11 @@ class BOSettings:
     max_abort_probability : float
         After a failed evaluation (``tell(..., failed=True)``), proposals avoid points whose
         probability of failure, learned by a GP on the failure indicator, exceeds this (1: off).
+    trust_region : float
+        Half-width, in unit-cube units, of the box around the incumbent (the evaluated point with
+        the lowest posterior mean) in which the acquisition is optimised: each proposal stays
+        near weights that are known to work, instead of jumping to an unexplored corner where
+        the posterior spread is largest (0: the whole cube, as in the thesis).
     """
 
     n_trials: int = 9
@@ -81,6 +86,7 @@ class BOSettings:
     noise_std: float = 0.0
     answer: Literal["posterior", "evaluated", "best_observed"] = "posterior"
     max_abort_probability: float = 1.0
+    trust_region: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("length_scale_bounds", "noise_bounds"):
@@ -103,6 +109,8 @@ class BOSettings:
             raise InputError("noise_std", f"must be finite and >= 0, got {self.noise_std}")
         if not 0.0 < self.max_abort_probability <= 1.0:
             raise InputError("max_abort_probability", f"must lie in (0, 1], got {self.max_abort_probability}")
+        if not (np.isfinite(self.trust_region) and self.trust_region >= 0.0):
+            raise InputError("trust_region", f"must be finite and >= 0 (0: off), got {self.trust_region}")
         if self.answer not in ("posterior", "evaluated", "best_observed"):
             raise InputError("answer", f"must be 'posterior', 'evaluated' or 'best_observed', got {self.answer!r}")
 
@@ -214,26 +222,49 @@ class BayesianOptimizer:
         """Parameters ``phi (d,)`` to evaluate next."""
         s = self.settings
         i = self.n_observed
-        d = self.space.dim
         if i < s.n_initial:
             self._pending_beta = None
             if i < len(self._prior_design):  # transfer: the prior's best points first
                 return self.space.from_unit(self._prior_design[i])
-            if s.initial == "center":
-                u = 0.5 + self.rng.uniform(-s.initial_spread, s.initial_spread, size=d)
-            else:
-                u = self.rng.uniform(0.0, 1.0, size=d)
-            return self.space.from_unit(u)
-        beta = linear_beta_schedule(i, s.n_initial, s.n_trials - 1, s.beta_start, s.beta_end)
-        self._pending_beta = beta
-        ucb = UCB(self.fit(), beta)
-        acq: UCB | SafeUCB = ucb
-        if s.max_abort_probability < 1.0 and any(o.failed for o in self.observations):
-            acq = SafeUCB(ucb, self.fit_failures(), s.max_abort_probability)
-        opt = optimize_acquisition(
-            acq, acq.value_and_grad, d, self.rng, s.n_candidates, s.n_starts, extra_starts=self._data()[0]
-        )
+            return self.space.from_unit(self.initial_point())
+        post = self.fit()
+        acq = self.acquisition(post, i)
+        opt = optimize_acquisition(acq, acq.value_and_grad, self.space.dim, self.rng, s.n_candidates, s.n_starts,
+                                   extra_starts=self._data()[0], box=self.trust_box(post))  # fmt: skip
         return self.space.from_unit(opt.x)
+
+    def initial_point(self) -> np.ndarray:
+        """A unit-cube point of the initial design (``settings.initial``)."""
+        s, d = self.settings, self.space.dim
+        if s.initial == "center":
+            return 0.5 + self.rng.uniform(-s.initial_spread, s.initial_spread, size=d)
+        return self.rng.uniform(0.0, 1.0, size=d)
+
+    def acquisition(self, post: Any, i: int) -> UCB | SafeUCB:
+        """The UCB (2.26) of trial ``i`` (``beta`` on its linear schedule), made safe by the failure
+        model once a trial has failed (``settings.max_abort_probability < 1``)."""
+        s = self.settings
+        beta = linear_beta_schedule(min(i, s.n_trials - 1), s.n_initial, s.n_trials - 1, s.beta_start, s.beta_end)
+        self._pending_beta = beta
+        ucb = UCB(post, beta)
+        if s.max_abort_probability < 1.0 and any(o.failed for o in self.observations):
+            return SafeUCB(ucb, self.fit_failures(), s.max_abort_probability)
+        return ucb
+
+    def lowest_mean(self, post: Any, u_c: np.ndarray | None = None) -> int:
+        """Index of the evaluated point with the lowest posterior mean (at context ``u_c``)."""
+        U = np.array([o.u[: self.space.dim] for o in self.observations])
+        if u_c is not None:
+            U = np.hstack([U, np.tile(u_c, (len(U), 1))])
+        return int(np.argmin(post.predict(U)[0]))
+
+    def trust_box(self, post: Any, u_c: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray] | None:
+        """The unit-cube box ``settings.trust_region`` around the incumbent (None: the whole cube)."""
+        half = self.settings.trust_region
+        if half <= 0.0:
+            return None
+        centre = self.observations[self.lowest_mean(post, u_c)].u[: self.space.dim]
+        return np.clip(centre - half, 0.0, 1.0), np.clip(centre + half, 0.0, 1.0)
 
     def fit_failures(self) -> GPPosterior:
         """A GP on the failure indicator of every observation (for :class:`SafeUCB`)."""
@@ -271,10 +302,12 @@ class BayesianOptimizer:
         if self.settings.answer == "best_observed":
             best = self.best_observed()
             return best.phi, self._untransform(float(post.predict(best.u[None, :])[0][0])), post
-        X, _ = self._data()
-        mean = post.predict(X)[0]
-        k = int(np.argmin(mean))
-        return self.observations[k].phi, self._untransform(float(mean[k])), post
+        k = self.lowest_mean(post)
+        return (
+            self.observations[k].phi,
+            self._untransform(float(post.predict(self.observations[k].u[None, :])[0][0])),
+            post,
+        )
 
     def posterior_minimizer(self) -> tuple[np.ndarray, float, GPPosterior]:
         """Minimiser ``phi (d,)`` of the posterior mean (multi-start L-BFGS-B) and its predicted metric.

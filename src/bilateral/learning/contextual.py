@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from bilateral.errors import InputError
-from bilateral.learning.acquisition import UCB, SafeUCB, linear_beta_schedule
+from bilateral.learning.acquisition import UCB
 from bilateral.learning.bo import BayesianOptimizer, BOSettings, Observation
 from bilateral.learning.optimize import optimize_acquisition
 from bilateral.learning.space import SearchSpace
@@ -60,12 +60,19 @@ class ContextualOptimizer(BayesianOptimizer):
             )
         return self.contexts.to_unit(c)
 
-    def _maximise(self, acq: Any, u_c: np.ndarray) -> np.ndarray:
+    def _maximise(self, acq: Any, u_c: np.ndarray, box: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
         s = self.settings
         fixed = FixedContext(acq, u_c)
         X = self._data()[0]
         opt = optimize_acquisition(
-            fixed, fixed.value_and_grad, self.space.dim, self.rng, s.n_candidates, s.n_starts, X[:, : self.space.dim]
+            fixed,
+            fixed.value_and_grad,
+            self.space.dim,
+            self.rng,
+            s.n_candidates,
+            s.n_starts,
+            X[:, : self.space.dim],
+            box,
         )
         return self.space.from_unit(opt.x)
 
@@ -73,22 +80,11 @@ class ContextualOptimizer(BayesianOptimizer):
         """Weights to try next in ``context``."""
         s = self.settings
         u_c = self._u_context(context)
-        i = self.n_observed
-        if i < s.n_initial:
+        if self.n_observed < s.n_initial:
             self._pending_beta = None
-            d = self.space.dim
-            if s.initial == "center":
-                u = 0.5 + self.rng.uniform(-s.initial_spread, s.initial_spread, size=d)
-            else:
-                u = self.rng.uniform(0.0, 1.0, size=d)
-            return self.space.from_unit(u)
-        beta = linear_beta_schedule(min(i, s.n_trials - 1), s.n_initial, s.n_trials - 1, s.beta_start, s.beta_end)
-        self._pending_beta = beta
-        ucb = UCB(self.fit(), beta)
-        acq: UCB | SafeUCB = ucb
-        if s.max_abort_probability < 1.0 and any(o.failed for o in self.observations):
-            acq = SafeUCB(ucb, self.fit_failures(), s.max_abort_probability)
-        return self._maximise(acq, u_c)
+            return self.space.from_unit(self.initial_point())
+        post = self.fit()
+        return self._maximise(self.acquisition(post, self.n_observed), u_c, self.trust_box(post, u_c))
 
     def tell(self, phi: object, value: float, failed: bool = False, context: object = None) -> Observation:
         """Record ``phi`` tried in ``context`` gave ``value``."""
@@ -110,8 +106,6 @@ class ContextualOptimizer(BayesianOptimizer):
         if self.settings.answer == "posterior":
             phi = self._maximise(UCB(post, 0.0), u_c)
         else:
-            U = np.array([o.u[: self.space.dim] for o in self.observations])
-            mean = post.predict(np.hstack([U, np.tile(u_c, (len(U), 1))]))[0]
-            phi = self.observations[int(np.argmin(mean))].phi
+            phi = self.observations[self.lowest_mean(post, u_c)].phi
         u = np.concatenate([self.space.to_unit(phi), u_c])
         return phi, self._untransform(float(post.predict(u[None, :])[0][0]))

@@ -26,22 +26,24 @@ def optimize_acquisition(
     n_candidates: int = 2000,
     n_starts: int = 10,
     extra_starts: np.ndarray | None = None,
+    box: tuple[np.ndarray, np.ndarray] | None = None,
 ) -> AcquisitionOptimum:
-    """Minimise over ``[0, 1]^dim``.
+    """Minimise over ``[0, 1]^dim``, or over the sub-box ``box = (low, high)`` of it.
 
-    ``n_candidates`` uniform random points (plus ``extra_starts``, e.g. the data)
-    are scored with the batch function ``fun``; the ``n_starts`` best seed
-    L-BFGS-B runs with the exact gradient ``value_and_grad``.
+    ``n_candidates`` uniform random points (plus ``extra_starts``, e.g. the data, clipped into the
+    box) are scored with the batch function ``fun``; the ``n_starts`` best seed L-BFGS-B runs with
+    the exact gradient ``value_and_grad``.
     """
-    cand = rng.uniform(0.0, 1.0, size=(n_candidates, dim))
+    lo, hi = (np.zeros(dim), np.ones(dim)) if box is None else (np.asarray(box[0], float), np.asarray(box[1], float))
+    cand = lo + (hi - lo) * rng.uniform(0.0, 1.0, size=(n_candidates, dim))
     if extra_starts is not None and len(extra_starts):
-        cand = np.vstack([cand, np.clip(extra_starts, 0.0, 1.0)])
+        cand = np.vstack([cand, np.clip(extra_starts, lo, hi)])
     vals = fun(cand)
     order = np.argsort(vals)[:n_starts]
     best_x, best_v = cand[order[0]], float(vals[order[0]])
-    bounds = [(0.0, 1.0)] * dim
+    bounds = list(zip(lo, hi, strict=True))
     for i in order:
         res = scipy.optimize.minimize(value_and_grad, cand[i], jac=True, method="L-BFGS-B", bounds=bounds)
         if res.fun < best_v:
-            best_x, best_v = np.clip(res.x, 0.0, 1.0), float(res.fun)
+            best_x, best_v = np.clip(res.x, lo, hi), float(res.fun)
     return AcquisitionOptimum(best_x, best_v, len(order))
