@@ -174,7 +174,7 @@ def test_acquisition_optimiser_respects_its_box():
 
 def _clustered_bo(trust_region: float) -> BayesianOptimizer:
     """Six flat observations around the centre: the plain UCB's proposal is an untried corner."""
-    s = BOSettings(n_trials=10, n_initial=6, gp_restarts=1, trust_region=trust_region)
+    s = BOSettings(n_trials=10, n_initial=6, gp_restarts=0, trust_region=trust_region)  # one fit, the same each time
     bo = BayesianOptimizer(SearchSpace(np.zeros(3), np.ones(3), ("linear",)), s, np.random.default_rng(1))
     for u in np.random.default_rng(2).uniform(0.4, 0.6, size=(6, 3)):
         bo.tell(u, 1.0 + 0.01 * float(np.sum(u)))
@@ -182,18 +182,23 @@ def _clustered_bo(trust_region: float) -> BayesianOptimizer:
 
 
 def test_trust_region_keeps_proposals_near_the_incumbent():
-    """Catches: the trust box ignored (the proposal jumps to a corner, as the plain UCB's does), or
-    centred anywhere but on the evaluated point with the lowest posterior mean."""
+    """The box is centred on the evaluated point with the lowest posterior mean, with half-widths
+    ``L l_i / geomean(l)`` kept in ``[L / 5, 1.4 L]`` (TuRBO's stretch along the length scales), and
+    the proposal lies in it. Catches: the trust box ignored (the proposal jumps to a corner, as the
+    plain UCB's does), centred elsewhere, or not stretched by the length scales."""
     plain = _clustered_bo(0.0).ask()
     assert min(np.max(np.abs(plain - o.u)) for o in _clustered_bo(0.0).observations) > 0.2
     bo = _clustered_bo(0.1)
     post = bo.fit()
     low, high = bo.trust_box(post)
-    centre = bo.observations[bo.lowest_mean(post)].u
-    np.testing.assert_allclose(high - low, 0.2)
-    np.testing.assert_allclose(0.5 * (low + high), centre)
+    mean = post.predict(np.array([o.u for o in bo.observations]))[0]
+    centre = bo.observations[int(np.argmin(mean))].u
+    ls = post.length_scales
+    half = np.clip(0.1 * ls / np.prod(ls) ** (1 / 3), 0.02, 0.14)
+    np.testing.assert_allclose(low, np.clip(centre - half, 0, 1))
+    np.testing.assert_allclose(high, np.clip(centre + half, 0, 1))
     x = bo.ask()
-    assert min(np.max(np.abs(x - o.u)) for o in bo.observations) <= 0.1 + 1e-9
+    assert np.all(np.abs(x - centre) <= half + 1e-9)
 
 
 def test_trust_region_avoids_the_failing_edges_of_the_box():
@@ -207,7 +212,7 @@ def test_trust_region_avoids_the_failing_edges_of_the_box():
         return 10.0 if np.any(u < 0.1) or np.any(u > 0.9) else float(np.sum((u - 0.7) ** 2)) + 1e-3
 
     failures, answers = {}, {}
-    for tr in (0.0, 0.15):
+    for tr in (0.0, 0.1):
         n, found = 0, []
         for seed in range(5):
             s = BOSettings(n_trials=12, n_initial=3, initial_spread=0.2, gp_restarts=1, objective_transform="log",
@@ -220,8 +225,8 @@ def test_trust_region_avoids_the_failing_edges_of_the_box():
                 n += m >= 10.0
             found.append(f(bo.answer()[0]))
         failures[tr], answers[tr] = n, float(np.median(found))
-    assert failures[0.15] <= 6 < 20 <= failures[0.0], failures
-    assert answers[0.15] < answers[0.0], answers
+    assert failures[0.1] <= 6 < 20 <= failures[0.0], failures
+    assert answers[0.1] < answers[0.0], answers
 
 
 def test_trust_region_is_checked():

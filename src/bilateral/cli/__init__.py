@@ -316,7 +316,7 @@ def bench(name: str | None, json_path: Path | None) -> None:
                 own.add_column(col, justify="right")
             for row in r["table"]["rows"]:
                 own.add_row(*row)
-            Console().print(own)
+            Console(width=max(120, Console().width)).print(own)
     if json_path is None:
         json_path = Path("runs") / f"bench-{_dt.datetime.now().strftime('%Y%m%d-%H%M%S')}.json"
     write_json(json_path, {"benchmarks": records})

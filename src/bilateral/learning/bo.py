@@ -65,10 +65,13 @@ class BOSettings:
         After a failed evaluation (``tell(..., failed=True)``), proposals avoid points whose
         probability of failure, learned by a GP on the failure indicator, exceeds this (1: off).
     trust_region : float
-        Half-width, in unit-cube units, of the box around the incumbent (the evaluated point with
-        the lowest posterior mean) in which the acquisition is optimised: each proposal stays
+        Half-width ``L``, in unit-cube units, of the box around the incumbent (the evaluated point
+        with the lowest posterior mean) in which the acquisition is optimised: each proposal stays
         near weights that are known to work, instead of jumping to an unexplored corner where
-        the posterior spread is largest (0: the whole cube, as in the thesis).
+        the posterior spread is largest (0: the whole cube, as in the thesis). As in TuRBO
+        (Eriksson et al. 2019), the box is stretched along the GP's length scales: half-width
+        ``L l_i / (prod_j l_j)^(1/d)``, kept within ``[L / 5, 1.4 L]``, so a coordinate the
+        metric barely depends on moves further than one it is sensitive to.
     """
 
     n_trials: int = 9
@@ -259,11 +262,14 @@ class BayesianOptimizer:
         return int(np.argmin(post.predict(U)[0]))
 
     def trust_box(self, post: Any, u_c: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray] | None:
-        """The unit-cube box ``settings.trust_region`` around the incumbent (None: the whole cube)."""
-        half = self.settings.trust_region
-        if half <= 0.0:
+        """The unit-cube box of ``settings.trust_region`` around the incumbent, stretched along the
+        length scales of ``post`` (None: the whole cube)."""
+        L = self.settings.trust_region
+        if L <= 0.0:
             return None
         centre = self.observations[self.lowest_mean(post, u_c)].u[: self.space.dim]
+        ls = np.asarray(post.length_scales, dtype=float)[: self.space.dim]
+        half = np.clip(L * ls / np.exp(np.mean(np.log(ls))), 0.2 * L, 1.4 * L)
         return np.clip(centre - half, 0.0, 1.0), np.clip(centre + half, 0.0, 1.0)
 
     def fit_failures(self) -> GPPosterior:
