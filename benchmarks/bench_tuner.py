@@ -29,7 +29,6 @@ Run: ``bilateral bench tuner`` (about 15 minutes on 2 cores) or ``python benchma
 
 from __future__ import annotations
 
-import itertools
 import json
 import math
 import tempfile
@@ -42,6 +41,7 @@ from joblib import Parallel, delayed
 
 from bilateral.campaigns import build_campaign, execute
 from bilateral.experiments import ch2, load_scenario
+from bilateral.experiments.ch2_tuning import weight_grid
 from bilateral.experiments.driver import RunContext
 from bilateral.experiments.result import NullReporter, machine_info
 
@@ -53,15 +53,6 @@ GRIDS = {
 LOG_LOW = np.log10([1.0, 1e-3, 1.0, 1.0, 1.0])  # the bounds (2.28) on a log scale (zero lower bounds raised)
 LOG_HIGH = np.log10([1e4, 10.0, 1e4, 1e3, 1e3])
 REFERENCE = np.array([1e4, 0.1, 1e4, 1.0, 1.0])
-GRID = [
-    (q1, q2, q3, r2)
-    for q1, q2, q3, r2 in itertools.product((1e2, 1e3, 1e4), (1e-2, 0.1, 1.0), (1e2, 1e3, 1e4), (0.1, 1.0, 10.0))
-]
-
-
-def grid_weights() -> list[np.ndarray]:
-    """The fixed grid's ratios as weights, with ``min(R_1, R_2) = 1``."""
-    return [np.array([q1, q2, q3, 1.0, r2]) * max(1.0, 1.0 / r2) for q1, q2, q3, r2 in GRID]
 
 
 class Case:
@@ -154,11 +145,12 @@ PEERS = {
 
 
 def achievable(case: Case) -> dict[str, Any]:
-    """The best of :data:`GRID` on the case's validation draws (screened on the first)."""
-    on_draw = case.validator()
-    first = sorted((on_draw(phi, 0), i, phi) for i, phi in enumerate(grid_weights()))
+    """The best of the fixed grid (``ch2_tuning.weight_grid``) on the case's validation draws,
+    screened on the first."""
+    on_draw, grid = case.validator(), weight_grid()
+    first = sorted((on_draw(phi, 0), i, phi) for i, phi in enumerate(grid))
     best = min((0.5 * (m + on_draw(phi, 1)), i, phi) for m, i, phi in first[:3])
-    return {"metric": best[0], "phi": best[2].tolist(), "n_weights": len(GRID)}
+    return {"metric": best[0], "phi": best[2].tolist(), "n_weights": len(grid)}
 
 
 def peers_case(scenario: str, overrides: list[str], seed: int) -> dict[str, Any]:

@@ -4,6 +4,7 @@ its scale-free ratios, and the trial protocol of section 2.3.1 with the reliabil
 
 from __future__ import annotations
 
+import itertools
 import math
 from dataclasses import dataclass
 from typing import Literal
@@ -73,3 +74,14 @@ class TuningSection(BOSettings):
     def weights(self, x: np.ndarray) -> np.ndarray:
         """The MPC weights ``(Q_1, Q_2, Q_3, R_1, R_2)`` of a point ``x`` of :meth:`space`."""
         return self.ratio_space().to_weights(x) if self.search == "ratios" else np.asarray(x, dtype=float)
+
+
+GRID_RATIOS = ((1e2, 1e3, 1e4), (1e-2, 0.1, 1.0), (1e2, 1e3, 1e4), (0.1, 1.0, 10.0))
+"""Levels of ``Q_1/R_1, Q_2/R_1, Q_3/R_1, R_2/R_1`` of the fixed grid of weights that tuning results
+are compared with (:func:`weight_grid`): it holds the reference weights ``Q = (1e4, 0.1, 1e4),
+R = (1, 1)`` and ``ch2-mpc``'s ``Q = (1000, 1, 1000), R = (10, 10)`` (up to scale)."""
+
+
+def weight_grid() -> list[np.ndarray]:
+    """The 81 weights ``(Q_1, Q_2, Q_3, R_1, R_2)`` of :data:`GRID_RATIOS`, with ``min(R_1, R_2) = 1``."""
+    return [np.array([q1, q2, q3, 1.0, r2]) * max(1.0, 1.0 / r2) for q1, q2, q3, r2 in itertools.product(*GRID_RATIOS)]
