@@ -62,3 +62,21 @@ def test_failure_during_run_exits_1_and_keeps_records(tmp_path, monkeypatch):
     import numpy as np
 
     assert len(np.load(tmp_path / "run.npz")["t"]) == 59
+
+
+def test_bench_prints_a_benchmarks_own_table_and_writes_json(tmp_path, monkeypatch):
+    """A benchmark of quality returns a ``table`` (title, columns, rows): printed whole, and the
+    record written as JSON. Catches: the table dropped, rows cut at the default console width."""
+    (tmp_path / "benchmarks").mkdir()
+    (tmp_path / "benchmarks" / "bench_fake.py").write_text(
+        "SLOW = True\n"
+        "def run():\n"
+        "    return {'name': 'fake', 'table': {'title': 'fake quality', 'columns': ['grid', 'method', 'passed', 'x', 'y'],\n"
+        "            'rows': [['sim', 'a-method-with-a-long-name', '23/24', 'value-number-three-x', 'value-number-four-y']]}}\n"
+    )
+    monkeypatch.chdir(tmp_path)
+    out = CliRunner().invoke(main, ["bench", "fake", "--json", str(tmp_path / "b.json")])
+    assert out.exit_code == 0, out.output
+    assert "fake quality" in out.output and "23/24" in out.output
+    assert "a-method-with-a-long-name" in out.output and "value-number-four-y" in out.output
+    assert json.loads((tmp_path / "b.json").read_text())["benchmarks"][0]["table"]["rows"][0][2] == "23/24"
