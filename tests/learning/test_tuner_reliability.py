@@ -234,3 +234,19 @@ def test_trust_region_is_checked():
         BOSettings(trust_region=-0.1)
     with pytest.raises(InputError, match=r"tuning\.trust_region"):
         load_scenario("ch2-autotune-sim", ["tuning.trust_region=nan"])
+
+
+def test_the_fixed_weight_grid_holds_the_reference_weights():
+    """The grid tuning results are compared with: 81 distinct weights, ``min(R) = 1``, every level
+    of every ratio, and (up to scale) the reference weights and ``ch2-mpc``'s."""
+    from bilateral.experiments.ch2_tuning import GRID_RATIOS, weight_grid
+
+    grid = weight_grid()
+    rs = RatioSpace(LOW, HIGH)
+    ratios = np.array([rs.from_weights(phi) for phi in grid])
+    assert len({tuple(r) for r in np.round(np.log10(ratios), 9)}) == 81
+    assert all(min(phi[3], phi[4]) == pytest.approx(1.0) for phi in grid)
+    for j, levels in enumerate(GRID_RATIOS):
+        np.testing.assert_allclose(sorted(set(np.round(ratios[:, j], 12))), levels)
+    for phi in (np.array([1e4, 0.1, 1e4, 1.0, 1.0]), np.array([1000.0, 1.0, 1000.0, 10.0, 10.0])):
+        assert np.min(np.max(np.abs(np.log10(ratios / rs.from_weights(phi))), axis=1)) < 1e-12
