@@ -31,11 +31,14 @@ the next one must dissipate it.
 
 Passivity controller. When the filter needs slack ``eps > 0`` (it cannot reach its budget with
 its gains), the energy ``eps Ts`` is taken out of the next period by
-:func:`~bilateral.control.energy.modulate` at both robots' actuators (forces net of gravity
-compensation, task-space velocities): first the forces that deliver power are scaled down
+:func:`~bilateral.control.energy.modulate` at the leader's actuator (its force net of gravity
+compensation, its task-space velocity): first the force that delivers power is scaled down
 along the velocity (in contact, the reflected force that pushes the operator's hand while the
 follower stays pressed on a wall), then a damper saturated at ``modulation_damping_max`` and at
-half of each robot's smallest task-space inertia over ``Ts`` takes the rest. This is the force
+half of the leader's smallest task-space inertia over ``Ts`` takes the rest. The follower's
+force is left alone: modulated as well, in sustained contact its pushing force is cut along a
+velocity the wall then reverses, and ``ch4-contact-stress`` seeds 0-2 lose 9-22 mJ of margin
+instead of 0.3-0.7 mJ. This is the force
 modulation of the two-layer approach (Franken et al. 2011); the observer then books what it
 achieved like any other dissipation.
 
