@@ -59,7 +59,10 @@ def test_ctrl_c_keeps_what_finished_and_resume_finishes_the_rest(tmp_path):
         "--no-plots",
         *SLOW,
     ]
-    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # Ctrl-C's default action in the child, even when the suite itself was started in the
+    # background (where SIGINT is ignored, and the child would inherit that)
+    proc = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))  # fmt: skip
     assert wait_for(lambda: len(summaries(out)) >= 2)
     proc.send_signal(signal.SIGINT)
     _, err = proc.communicate(timeout=60)
