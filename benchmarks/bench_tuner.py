@@ -14,7 +14,10 @@ controller's nominal model, not trials on the plant; the peers do not get it.)
 ``achievable`` is the best of a fixed grid of 81 weights (ratios ``Q_1/R_1, Q_3/R_1`` in
 {1e2, 1e3, 1e4}, ``Q_2/R_1`` in {0.01, 0.1, 1}, ``R_2/R_1`` in {0.1, 1, 10}) on the same validation
 draws: each weight run on the first draw, the best three on the second too, the lowest mean of
-those three. Every validation is reported against it (``ratio_to_achievable``).
+those three. Every validation is reported against it (``ratio_to_achievable``). The draws are
+replayed exactly (on the ideal plant the replay reproduces the tuning run's own validation
+metrics); on the hardware-like plant the load-cell noise is not replayed, which moves a metric by
+a few percent.
 
 Peers: ``bayes_opt`` (bayesian-optimization with its defaults on log10-scaled bounds),
 ``bayes_opt_log`` (the same modelling log(metric)), ``optuna_tpe`` (TPE, 3 start-up trials),
