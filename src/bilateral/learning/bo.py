@@ -254,12 +254,15 @@ class BayesianOptimizer:
             return SafeUCB(ucb, self.fit_failures(), s.max_abort_probability)
         return ucb
 
-    def lowest_mean(self, post: Any, u_c: np.ndarray | None = None) -> int:
-        """Index of the evaluated point with the lowest posterior mean (at context ``u_c``)."""
+    def lowest_mean(self, post: Any, u_c: np.ndarray | None = None) -> tuple[int, float]:
+        """Index of the evaluated point with the lowest posterior mean (at context ``u_c``), and
+        that mean."""
         U = np.array([o.u[: self.space.dim] for o in self.observations])
         if u_c is not None:
             U = np.hstack([U, np.tile(u_c, (len(U), 1))])
-        return int(np.argmin(post.predict(U)[0]))
+        mean = post.predict(U)[0]
+        k = int(np.argmin(mean))
+        return k, float(mean[k])
 
     def trust_box(self, post: Any, u_c: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray] | None:
         """The unit-cube box of ``settings.trust_region`` around the incumbent, stretched along the
@@ -267,7 +270,7 @@ class BayesianOptimizer:
         L = self.settings.trust_region
         if L <= 0.0:
             return None
-        centre = self.observations[self.lowest_mean(post, u_c)].u[: self.space.dim]
+        centre = self.observations[self.lowest_mean(post, u_c)[0]].u[: self.space.dim]
         ls = np.asarray(post.length_scales, dtype=float)[: self.space.dim]
         half = np.clip(L * ls / np.exp(np.mean(np.log(ls))), 0.2 * L, 1.4 * L)
         return np.clip(centre - half, 0.0, 1.0), np.clip(centre + half, 0.0, 1.0)
@@ -308,12 +311,8 @@ class BayesianOptimizer:
         if self.settings.answer == "best_observed":
             best = self.best_observed()
             return best.phi, self._untransform(float(post.predict(best.u[None, :])[0][0])), post
-        k = self.lowest_mean(post)
-        return (
-            self.observations[k].phi,
-            self._untransform(float(post.predict(self.observations[k].u[None, :])[0][0])),
-            post,
-        )
+        k, mean = self.lowest_mean(post)
+        return self.observations[k].phi, self._untransform(mean), post
 
     def posterior_minimizer(self) -> tuple[np.ndarray, float, GPPosterior]:
         """Minimiser ``phi (d,)`` of the posterior mean (multi-start L-BFGS-B) and its predicted metric.

@@ -103,9 +103,9 @@ class ContextualOptimizer(BayesianOptimizer):
         at ``context`` (no extrapolation to weights never run)."""
         u_c = self._u_context(context)
         post = self.fit()
-        if self.settings.answer == "posterior":
-            phi = self._maximise(UCB(post, 0.0), u_c)
-        else:
-            phi = self.observations[self.lowest_mean(post, u_c)].phi
+        if self.settings.answer != "posterior":
+            k, mean = self.lowest_mean(post, u_c)
+            return self.observations[k].phi, self._untransform(mean)
+        phi = self._maximise(UCB(post, 0.0), u_c)
         u = np.concatenate([self.space.to_unit(phi), u_c])
         return phi, self._untransform(float(post.predict(u[None, :])[0][0]))
