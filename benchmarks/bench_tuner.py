@@ -2,7 +2,8 @@
 (slow: run by name).
 
 Cases: ``ch2-autotune-sim`` on three plants ((k_e, b_e) = (0.7, 0), (2.1, 0.004), (0.3, 0.001)) x
-seeds 0-7, and ``ch2-autotune-hw`` seeds 0-3. The scenario's own tuner (``bilateral``) runs as two
+seeds 0-7 (the campaign file ``campaigns/ch2-tuner-reliability.toml``), and ``ch2-autotune-hw``
+seeds 0-3. The scenario's own tuner (``bilateral``) runs as two
 campaigns through the campaign engine, with its shipped settings. For every case and every peer the
 objective is the same as the tuner's: weights ``phi`` are run from rest for
 ``tuning.trial_duration`` on the case's next operator draw and scored by (2.27) (capped at
@@ -42,17 +43,22 @@ from typing import Any
 import numpy as np
 from joblib import Parallel, delayed
 
-from bilateral.campaigns import build_campaign, execute
+from bilateral.campaigns import Campaign, build_campaign, execute, load_campaign
 from bilateral.experiments import ch2, load_scenario
 from bilateral.experiments.ch2_tuning import weight_grid
 from bilateral.experiments.driver import RunContext
 from bilateral.experiments.result import NullReporter, machine_info
 
 SLOW = True
-GRIDS = {
-    "sim": ("ch2-autotune-sim", {"plant.k_e": [0.7, 2.1, 0.3], "plant.b_e": [0.0, 0.004, 0.001]}, range(8)),
-    "hw": ("ch2-autotune-hw", {}, range(4)),
-}
+RELIABILITY = Path(__file__).resolve().parents[1] / "campaigns" / "ch2-tuner-reliability.toml"
+
+
+def grids() -> dict[str, Campaign]:
+    """The reliability grid: the campaign file's 24 simulation cases, and hardware-like seeds 0-3."""
+    hw = build_campaign("ch2-autotune-hw", fixed=[], grid={}, seeds=[0, 1, 2, 3], collect=["validation.metric"])
+    return {"sim": load_campaign(RELIABILITY), "hw": hw}
+
+
 LOG_LOW = np.log10([1.0, 1e-3, 1.0, 1.0, 1.0])  # the bounds (2.28) on a log scale (zero lower bounds raised)
 LOG_HIGH = np.log10([1e4, 10.0, 1e4, 1e3, 1e3])
 REFERENCE = np.array([1e4, 0.1, 1e4, 1.0, 1.0])
@@ -68,6 +74,28 @@ class Case:
 
     def session(self) -> tuple[Any, Any]:
         """``(evaluate, validate)``: each call runs the next operator draw from rest."""
+        _, run = self._runner()
+        tun = self.sc.tuning
+        return (lambda phi: run(phi, tun.trial_duration)), (lambda phi: run(phi, tun.validation_duration))
+
+    def validator(self) -> Any:
+        """``validate(phi, j)``: ``phi`` on validation draw ``j`` (the draws after the trials')."""
+        setup, run = self._runner()
+        rng = setup.rng_operator
+        for _ in range(self.budget):
+            setup.operator.draw(rng)
+        state = rng.bit_generator.state
+
+        def on_draw(phi: np.ndarray, j: int) -> float:
+            rng.bit_generator.state = state
+            for _ in range(j):
+                setup.operator.draw(rng)
+            return float(run(phi, self.sc.tuning.validation_duration))
+
+        return on_draw
+
+    def _runner(self) -> tuple[Any, Any]:
+        """A fresh set-up at rest and ``run(phi, duration)``: one trial from rest on its next draw."""
         setup = ch2.build(self.sc)
         setup.system.reset()
         ctx = RunContext(self.loaded.experiment, self.sc, None, NullReporter(), False)
@@ -78,24 +106,7 @@ class Case:
             ctx.trajectories.clear()
             return metric
 
-        self._setup = setup
-        return (lambda phi: run(phi, tun.trial_duration)), (lambda phi: run(phi, tun.validation_duration))
-
-    def validator(self) -> Any:
-        """``validate(phi, j)``: ``phi`` on validation draw ``j`` (the draws after the trials')."""
-        _, validate = self.session()
-        rng = self._setup.rng_operator
-        for _ in range(self.budget):
-            self._setup.operator.draw(rng)
-        state = rng.bit_generator.state
-
-        def on_draw(phi: np.ndarray, j: int) -> float:
-            rng.bit_generator.state = state
-            for _ in range(j):
-                self._setup.operator.draw(rng)
-            return float(validate(phi))
-
-        return on_draw
+        return setup, run
 
 
 def _log_box(x: Any) -> np.ndarray:
@@ -147,10 +158,10 @@ PEERS = {
 }
 
 
-def achievable(case: Case) -> dict[str, Any]:
-    """The best of the fixed grid (``ch2_tuning.weight_grid``) on the case's validation draws,
-    screened on the first."""
-    on_draw, grid = case.validator(), weight_grid()
+def achievable(on_draw: Any) -> dict[str, Any]:
+    """The best of the fixed grid (``ch2_tuning.weight_grid``) on a case's validation draws
+    (``on_draw``, :meth:`Case.validator`), screened on the first."""
+    grid = weight_grid()
     first = sorted((on_draw(phi, 0), i, phi) for i, phi in enumerate(grid))
     best = min((0.5 * (m + on_draw(phi, 1)), i, phi) for m, i, phi in first[:3])
     return {"metric": best[0], "phi": best[2].tolist(), "n_weights": len(grid)}
@@ -177,20 +188,16 @@ def peers_case(scenario: str, overrides: list[str], seed: int) -> dict[str, Any]
                      "n_aborted": 0, "n_evaluations": len(seen), "wall_time_s": time.perf_counter() - t0}  # fmt: skip
     on_draw = case.validator()
     out["reference"] = {"validation": float(np.mean([on_draw(REFERENCE, j) for j in range(2)]))}
-    out["achievable"] = achievable(case)
+    out["achievable"] = achievable(on_draw)
     return out
 
 
-def tuner_campaign(grid: str, out: Path) -> list[dict[str, Any]]:
+def tuner_campaign(campaign: Campaign, out: Path) -> list[dict[str, Any]]:
     """The scenario's tuner over one grid, through the campaign engine: one row per case."""
-    scenario, zipped, seeds = GRIDS[grid]
-    campaign = build_campaign(
-        scenario, fixed=[], grid={}, zipped=zipped, seeds=list(seeds), collect=["validation.metric"]
-    )
-    run = execute(campaign, out / grid, trajectories=False)
+    run = execute(campaign, out, trajectories=False)
     rows = []
     for r in run.rows:
-        s = json.loads((out / grid / r["id"] / "summary.json").read_text())
+        s = json.loads((out / r["id"] / "summary.json").read_text())
         rows.append({"overrides": r["overrides"], "seed": r["seed"], "status": s["status"],
                      "validation": s["validation"]["metric"], "metrics": s["validation"]["metrics"],
                      "phi": s["gp_minimizer"]["phi"], "initial_median": float(np.median(s["initial_metrics"])),
@@ -250,9 +257,9 @@ def run(jobs: int = 2) -> dict[str, Any]:
     t0 = time.perf_counter()
     cases: dict[str, list[dict[str, Any]]] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for grid, (scenario, zipped, seeds) in GRIDS.items():
-            tuned = tuner_campaign(grid, Path(tmp))
-            points = [(scenario, r["overrides"], r["seed"]) for r in tuned]
+        for grid, campaign in grids().items():
+            tuned = tuner_campaign(campaign, Path(tmp) / grid)
+            points = [(campaign.scenario, r["overrides"], r["seed"]) for r in tuned]
             peers = Parallel(n_jobs=jobs)(delayed(peers_case)(*p) for p in points)
             cases[grid] = [{**p, "bilateral": t} for p, t in zip(peers, tuned, strict=True)]
     methods = {grid: summarise(c) for grid, c in cases.items()}
