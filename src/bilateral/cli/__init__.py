@@ -16,7 +16,6 @@ during a run, with the reason, after writing whatever was recorded.
 
 from __future__ import annotations
 
-import datetime as _dt
 import importlib.util
 import sys
 from pathlib import Path
@@ -25,7 +24,7 @@ from typing import Any, cast
 import click
 
 from bilateral import __version__
-from bilateral.cli.common import RichReporter, _bad_input, report_outcome
+from bilateral.cli.common import RichReporter, _bad_input, report_outcome, scenario_options, stamped
 from bilateral.cli.sites import export, teleop
 from bilateral.errors import InputError
 from bilateral.jsonfile import write_json
@@ -67,17 +66,7 @@ def print_trial_table(summary: dict, console: Any) -> None:
 
 @main.command()
 @click.argument("scenario")
-@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE", help="Override a scenario key.")
-@click.option(
-    "--out",
-    "out_dir",
-    type=click.Path(file_okay=False, path_type=Path),
-    default=None,
-    help="Output folder (default runs/<scenario>-<timestamp>/).",
-)
-@click.option("--seed", type=int, default=None, help="Root seed of every random choice.")
-@click.option("--no-plots", is_flag=True, help="Skip the PNG figures.")
-@click.option("--quiet", is_flag=True, help="No progress bar or tables.")
+@scenario_options
 @click.option("--realtime", is_flag=True, help="Pace the closed loops in real time at the control period.")
 @click.option("--priority", type=int, default=80, show_default=True, help="SCHED_FIFO priority (0: normal).")
 @click.option("--cpu", type=int, default=-1, help="Pin the loop to this CPU (-1: any).")
@@ -107,8 +96,7 @@ def run(
     except InputError as exc:
         _bad_input(exc)
     if out_dir is None:
-        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-        out_dir = Path("runs") / f"{loaded.scenario.name}-{stamp}"
+        out_dir = stamped(loaded.scenario.name)
     reporter = RichReporter(quiet)
     outcome = run_to_dir(loaded, out_dir, reporter, None if no_plots else plot_result, realtime=pacing)
     report_outcome(outcome, out_dir)
@@ -219,8 +207,7 @@ def sweep(
         if scheduler and backend != "dask":
             raise InputError("--scheduler", "goes with --backend dask")
         if out_dir is None:
-            stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-            out_dir = Path("runs") / f"sweep-{Path(campaign.scenario).stem}-{stamp}"
+            out_dir = stamped(f"sweep-{Path(campaign.scenario).stem}")
         progress = CampaignProgress(quiet)
         run = execute(
             campaign,
@@ -318,7 +305,7 @@ def bench(name: str | None, json_path: Path | None) -> None:
                 own.add_row(*row)
             Console(width=max(120, Console().width)).print(own)
     if json_path is None:
-        json_path = Path("runs") / f"bench-{_dt.datetime.now().strftime('%Y%m%d-%H%M%S')}.json"
+        json_path = stamped("bench", ".json")
     write_json(json_path, {"benchmarks": records})
     click.echo(f"written {json_path}")
 

@@ -2,14 +2,44 @@
 
 from __future__ import annotations
 
+import datetime as _dt
 import sys
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, NoReturn
+from typing import Any, NoReturn, TypeVar
 
 import click
 
 EXIT_BAD_INPUT = 2
 EXIT_RUN_FAILED = 1
+
+F = TypeVar("F", bound=Callable[..., Any])
+
+
+def scenario_options(command: F) -> F:
+    """The options of a command that runs a scenario: ``--set``, ``--out``, ``--seed``,
+    ``--no-plots``, ``--quiet``."""
+    options = [
+        click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE", help="Override a scenario key."),
+        click.option(
+            "--out",
+            "out_dir",
+            type=click.Path(file_okay=False, path_type=Path),
+            default=None,
+            help="Output folder (default: under runs/, named after the scenario and the time).",
+        ),
+        click.option("--seed", type=int, default=None, help="Root seed of every random choice."),
+        click.option("--no-plots", is_flag=True, help="Skip the PNG figures."),
+        click.option("--quiet", is_flag=True, help="No progress bar or tables."),
+    ]
+    for option in reversed(options):
+        command = option(command)
+    return command
+
+
+def stamped(name: str, suffix: str = "") -> Path:
+    """``runs/<name>-<timestamp><suffix>``: where a command writes when it is not told."""
+    return Path("runs") / f"{name}-{_dt.datetime.now().strftime('%Y%m%d-%H%M%S')}{suffix}"
 
 
 class RichReporter:

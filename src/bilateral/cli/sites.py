@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import datetime as _dt
 import importlib.util
 import os
 import sys
@@ -11,7 +10,7 @@ from typing import Any
 
 import click
 
-from bilateral.cli.common import EXIT_RUN_FAILED, RichReporter, _bad_input, report_outcome
+from bilateral.cli.common import EXIT_RUN_FAILED, RichReporter, _bad_input, report_outcome, scenario_options, stamped
 from bilateral.errors import InputError
 
 
@@ -25,11 +24,7 @@ def _free_port() -> int:
 
 @click.command()
 @click.argument("scenario")
-@click.option("--set", "overrides", multiple=True, metavar="KEY=VALUE", help="Override a scenario key.")
-@click.option("--out", "out_dir", type=click.Path(file_okay=False, path_type=Path), default=None)
-@click.option("--seed", type=int, default=None, help="Root seed of every random choice.")
-@click.option("--no-plots", is_flag=True, help="Skip the PNG figures.")
-@click.option("--quiet", is_flag=True, help="No progress bar or tables.")
+@scenario_options
 @click.option(
     "--role",
     type=click.Choice(["both", "leader", "follower"]),
@@ -116,8 +111,7 @@ def teleop(
         # share the CPU of a loop that sleeps when the peer's message is due
         os.sched_setaffinity(0, {cpu})
     if out_dir is None:
-        stamp = _dt.datetime.now().strftime("%Y%m%d-%H%M%S")
-        out_dir = Path("runs") / f"{loaded.scenario.name}-teleop-{stamp}"
+        out_dir = stamped(f"{loaded.scenario.name}-teleop")
     leader_args = [scenario, *[f"--set={o}" for o in overrides], *(["--seed", str(seed)] if seed is not None else []),
                    "--priority", str(priority), "--peer-timeout", str(peer_timeout),
                    "--start-timeout", str(start_timeout)]  # fmt: skip
