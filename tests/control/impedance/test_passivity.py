@@ -264,3 +264,39 @@ def test_reference_step_storage_change_is_covered_by_its_power_term(rng):
         booked = -TS * out.lam[-3] * out.beta[-3]
         worst = max(worst, dV - booked)
     assert worst <= 1e-15
+
+
+@pytest.mark.parametrize("layer", [True, False])
+def test_with_the_layer_the_reference_is_never_sped_up_to_pay(layer):
+    """In stick-slip contact the sampled f_e flips sign between samples. With the energy layer,
+    lambda_4 > 0 (the sample pointing along x~_f) must not let the filter accelerate the follower
+    reference to pay for other power: from beta_4 = 0 it rises only at the smoothed cost's pace
+    (|p_4| / w of its maximum per period) and the slack takes the rest. The thesis' filter (no
+    layer) does raise it. Catches the clamp of lambda_4 dropped."""
+    s = PassivitySettings(beta_max=(316.0, 316.0, 75.0, 75.0, 0.0), energy_layer=layer)
+    f = PassivityFilter(s, TS)
+    u = np.array([0.0, 1.0, 0.0])
+    K_f = np.eye(3) * 300
+    f.reset(np.zeros(3), np.zeros(3), np.zeros((3, 3)), K_f)
+    x_l = 0.004 * u  # the leader 4 mm ahead of the follower reference, along y
+    zero, Z = np.zeros(3), np.zeros((3, 3))
+
+    def step(f_e, xd_l):
+        return f.step(PassivityInput(x_l, xd_l, zero, zero, f_e, Z, K_f, Z, np.eye(3) * 10.0))
+
+    # friction opposing the catch-up: lambda_4 < 0, nothing else to pay with, beta_4 -> 0
+    first = step(-1.0 * u, zero)
+    assert first.beta[3] == pytest.approx(0.0, abs=1e-12)
+    # the sample flips: lambda_4 = 1/2 f_e' x~ = 2e-3 > 0, and the leader moving along f_e
+    # makes zeta = -f_e' xd_l = -0.01 W
+    second = step(1.0 * u, 0.01 * u)
+    assert second.lam[3] == pytest.approx(2e-3, rel=1e-9)
+    if layer:
+        assert second.beta[3] <= 10.0 / s.gain_smoothing * 75.0 + 1e-9
+        # the slack covers zeta whole (the reference's power is not counted on), and omega
+        # books what the reference really contributes
+        assert second.slack == pytest.approx(0.01, rel=1e-6)
+        assert second.omega == pytest.approx(-0.01 + second.lam[3] * second.beta[3], rel=1e-6)
+    else:  # the thesis' filter pays with the reference: beta_4 = 0.01 / 2e-3
+        assert second.beta[3] == pytest.approx(5.0, rel=1e-6)
+        assert second.slack == pytest.approx(0.0, abs=1e-12)

@@ -253,6 +253,13 @@ def filter_step(x_l, xd_l, x_f, xd_f, f_e, K_l_d, K_f_d, D_l_d, D_f_d, D_dev, pr
         a, b = work[5 * m : 5 * m + n], work[5 * m + n : 5 * m + 2 * n]
         for j in range(n):
             a[j] = lam[j] * bmax[j]
+        if observed and a[n - 2] > 0.0:
+            # with the energy layer, the follower reference's motion is never counted as
+            # dissipation: lambda_4 > 0 only says that the sampled f_e points along x~_f, and in
+            # stick-slip contact that sample flips sign within the period, so the reference
+            # would be sped up on a force that then opposes it (the constraint only gets
+            # stricter: omega at the chosen gains still covers the budget)
+            a[n - 2] = 0.0
         no_injection = v_thr > 0.0 and np.sqrt(v2) < v_thr
         if no_injection:
             a[n - 1] = 0.0  # no damping injection below the speed threshold
