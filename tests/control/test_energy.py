@@ -11,8 +11,10 @@ import numpy as np
 import pytest
 
 from bilateral.control.energy import HeldEffortObserver, modulate, passivity_damping
-from bilateral.control.impedance.layer import RobotPortObserver
+from bilateral.control.impedance.layer import EnergyLayer, RobotPortObserver
+from bilateral.control.impedance.passivity import PassivitySettings
 from bilateral.control.impedance.vic import VICCommand
+from bilateral.errors import InputError
 from bilateral.models.robot3dof import omega7_like, potential_energy, task_space_terms
 from bilateral.sim.teleop3dof import TeleopSystem3DoF
 from bilateral.world.hand import HandImpedance
@@ -127,3 +129,22 @@ def test_passivity_damping_is_saturated_and_zero_without_debt_or_motion():
     assert passivity_damping(1.0, 1e-2, TS, 10.0) == 10.0
     with pytest.raises(Exception, match="Ts"):
         passivity_damping(1.0, 1.0, 0.0, 1.0)
+
+
+def test_smooth_damper_rises_at_once_and_releases_slowly():
+    """The smooth passivity controller (``modulation_release``): the damping a debt needs at
+    once, saturated at half the inertia over Ts, then a decay by exp(-Ts / release) per period
+    without debt. Catches the release dropped (back to zero without debt), the saturation dropped."""
+    Ts, release = 0.002, 0.02
+    layer = EnergyLayer(Ts, 1e-5, 500.0, release=release)
+    v = np.array([0.0, 0.1, 0.0])
+    df, removed, alpha = layer.damp(1e-5, v, 0.2)  # needs 1e-5 / (Ts 0.01) = 0.5 N s/m
+    assert alpha == pytest.approx(0.5) and removed == pytest.approx(1e-5)
+    np.testing.assert_allclose(df, -0.5 * v)
+    _, removed, alpha = layer.damp(0.0, v, 0.2)
+    assert alpha == pytest.approx(0.5 * np.exp(-Ts / release))
+    assert removed == pytest.approx(alpha * 0.01 * Ts)
+    _, _, alpha = layer.damp(1.0, v, 0.2)  # a debt beyond what a held damper may take
+    assert alpha == pytest.approx(0.5 * 0.2 / Ts)
+    with pytest.raises(InputError, match="modulation_release"):
+        PassivitySettings(modulation_release=-1.0)

@@ -42,6 +42,15 @@ instead of 0.3-0.7 mJ. This is the force
 modulation of the two-layer approach (Franken et al. 2011); the observer then books what it
 achieved like any other dissipation.
 
+Smooth release (``modulation_release > 0``): the two stages give way to one damper at the
+leader whose coefficient rises at once to what the debt needs and then decays by
+``exp(-Ts / release)`` per period (:meth:`EnergyLayer.damp`): the leader force stops switching
+with each period's debt, at the cost of the scaling stage (``docs/ch4.md`` has both measured).
+
+With the layer, the filter never counts the follower reference's motion as dissipation (a
+positive ``lambda_4`` is left out of its constraint, :mod:`~bilateral.control.impedance.kernel`):
+under stick-slip the friction sample that made it positive reverses within the period.
+
 The thesis' ``beta_5,max = 100`` N s/m is above the explicit-damper limit ``2 m / Ts`` of a
 light leader at 500 Hz (87 N s/m for the omega.7-like arm's smallest inertia, 0.087 kg): a
 held damping force that large reverses the handle's velocity every period. With the layer on,
@@ -52,7 +61,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from bilateral.control.energy import HeldEffortObserver, modulate
+from bilateral.control.energy import HeldEffortObserver, modulate, passivity_damping
 from bilateral.errors import InputError
 from bilateral.models.robot3dof import TaskSpaceTerms
 
@@ -90,11 +99,16 @@ class RobotPortObserver:
 
 
 class EnergyLayer:
-    """Observers at both ports, the tank of observed dissipation and the passivity controller."""
+    """Observers at both ports, the tank of observed dissipation and the passivity controller
+    (``release > 0``: the smooth damper of :meth:`damp`)."""
 
-    def __init__(self, Ts: float, capacity: float, alpha_max: float, count_friction: bool = True) -> None:
+    def __init__(
+        self, Ts: float, capacity: float, alpha_max: float, count_friction: bool = True, release: float = 0.0
+    ) -> None:
         self.Ts, self.capacity, self.alpha_max = Ts, capacity, alpha_max
         self.count_friction = count_friction
+        self.decay = float(np.exp(-Ts / release)) if release > 0.0 else 0.0
+        self.smooth = release > 0.0
         self.reset(0.0)
 
     def reset(self, tank: float) -> None:
@@ -103,6 +117,7 @@ class EnergyLayer:
         self.follower = RobotPortObserver(self.Ts, self.count_friction)
         self.tank = tank
         self.margin = 0.0
+        self.alpha = 0.0
         self._V: float | None = None
 
     def observe(self, leader: TaskSpaceTerms, follower: TaskSpaceTerms, V: float) -> float:
@@ -122,6 +137,16 @@ class EnergyLayer:
         with the energy removed [J] (as predicted) and the damping used."""
         limits = [0.5 * m / self.Ts for m in inertias]
         return modulate(debt, forces, velocities, limits, self.Ts, self.alpha_max)
+
+    def damp(self, debt: float, velocity: np.ndarray, inertia: float) -> tuple[np.ndarray, float, float]:
+        """The smooth passivity controller: a damper ``-alpha v`` whose coefficient rises at once
+        to what ``debt`` [J] needs over the next period (saturated like :meth:`modulate`'s) and
+        otherwise decays by ``exp(-Ts / release)`` per period. Returns the correction, the
+        energy it is predicted to remove [J] and ``alpha``."""
+        v2 = float(velocity @ velocity)
+        limit = min(self.alpha_max, 0.5 * inertia / self.Ts)
+        self.alpha = min(limit, max(passivity_damping(debt, v2, self.Ts, limit), self.decay * self.alpha))
+        return -self.alpha * velocity, self.alpha * v2 * self.Ts, self.alpha
 
     def hold(self, tau_l: np.ndarray, tau_f: np.ndarray) -> None:
         self.leader.hold(tau_l)

@@ -26,7 +26,10 @@ accelerates it by ``xdd_f^r`` over the period, so the error ``x_f - x_f^r`` evol
 as a sampled mass-spring-damper driven by ``f_e`` and the reference's power over the
 period is ``f_e' (xd_f^r + beta_4 x~_f) / 2``: ``lambda_4 = 1/2 f_e' x~_f``, and
 ``zeta`` holds ``1/2 f_e' xd_f^r`` (``docs/ch4.md``, "Discrete time"). Gains are
-limited to ``Ts beta_max <= 1`` so that no Euler step overshoots its target.
+limited to ``Ts beta_max <= 1`` so that no Euler step overshoots its target. With the energy
+layer (``energy_layer``), a positive ``lambda_4`` is left out of the LP's constraint: the
+reference's motion is never counted as dissipation, because the sampled ``f_e`` that made it
+positive may reverse within the period (stick-slip); the constraint only gets stricter.
 
 Energy tank (section 5.2.4.2, option ``tank``). Instead of ``omega >= 0`` at every
 instant, dissipated energy is stored in a tank of level ``T in [0, tank_max]`` [J]
@@ -107,6 +110,10 @@ class PassivitySettings:
     reserve : capacity [J] of the layer's tank when ``tank`` is off (with ``tank`` on,
         ``tank_max``): the most observed dissipation the filter may spend later.
     modulation_damping_max : largest damping [N s/m] the passivity controller adds at a port.
+    modulation_release : time constant [s] of a smooth passivity controller: a damper alone,
+        whose coefficient rises at once to what a debt needs and then decays as
+        ``exp(-t / modulation_release)`` (no force scaling; a smoother leader force, see
+        :mod:`~bilateral.control.impedance.layer`). 0: scaling, then a damper, each period anew.
     """
 
     weights: tuple[float, float, float, float, float] = (-10.0, -10.0, -10.0, -10.0, 100.0)
@@ -124,12 +131,14 @@ class PassivitySettings:
     energy_layer: bool = True
     reserve: float = 1e-5
     modulation_damping_max: float = 500.0
+    modulation_release: float = 0.0
 
     def __post_init__(self) -> None:
         check_positive("tank_max", self.tank_max)
         check_positive("gain_smoothing", self.gain_smoothing, allow_zero=True)
         check_positive("reserve", self.reserve, allow_zero=True)
         check_positive("modulation_damping_max", self.modulation_damping_max, allow_zero=True)
+        check_positive("modulation_release", self.modulation_release, allow_zero=True)
         if not 0.0 <= self.tank_initial <= self.tank_max:
             raise InputError("tank_initial", "must lie in [0, tank_max]")
         check_positive("damping_velocity_threshold", self.damping_velocity_threshold, allow_zero=True)
