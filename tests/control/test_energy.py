@@ -132,19 +132,38 @@ def test_passivity_damping_is_saturated_and_zero_without_debt_or_motion():
 
 
 def test_smooth_damper_rises_at_once_and_releases_slowly():
-    """The smooth passivity controller (``modulation_release``): the damping a debt needs at
-    once, saturated at half the inertia over Ts, then a decay by exp(-Ts / release) per period
+    """The damper with release (``modulation_release``): the damping a debt needs at once,
+    saturated at half the inertia over Ts, then a decay by exp(-Ts / release) per period
     without debt. Catches the release dropped (back to zero without debt), the saturation dropped."""
     Ts, release = 0.002, 0.02
     layer = EnergyLayer(Ts, 1e-5, 500.0, release=release)
     v = np.array([0.0, 0.1, 0.0])
-    df, removed, alpha = layer.damp(1e-5, v, 0.2)  # needs 1e-5 / (Ts 0.01) = 0.5 N s/m
-    assert alpha == pytest.approx(0.5) and removed == pytest.approx(1e-5)
+    df, removed = layer.damp(1e-5, v, 0.2)  # needs 1e-5 / (Ts 0.01) = 0.5 N s/m
+    assert layer.alpha == pytest.approx(0.5) and removed == pytest.approx(1e-5)
     np.testing.assert_allclose(df, -0.5 * v)
-    _, removed, alpha = layer.damp(0.0, v, 0.2)
-    assert alpha == pytest.approx(0.5 * np.exp(-Ts / release))
-    assert removed == pytest.approx(alpha * 0.01 * Ts)
-    _, _, alpha = layer.damp(1.0, v, 0.2)  # a debt beyond what a held damper may take
-    assert alpha == pytest.approx(0.5 * 0.2 / Ts)
+    _, removed = layer.damp(0.0, v, 0.2)
+    assert layer.alpha == pytest.approx(0.5 * np.exp(-Ts / release))
+    assert removed == pytest.approx(layer.alpha * 0.01 * Ts)
+    layer.damp(1.0, v, 0.2)  # a debt beyond what a held damper may take
+    assert layer.alpha == pytest.approx(0.5 * 0.2 / Ts)
     with pytest.raises(InputError, match="modulation_release"):
         PassivitySettings(modulation_release=-1.0)
+
+
+@pytest.mark.parametrize("scaling", [True, False])
+def test_with_release_the_damper_comes_first_and_scaling_takes_only_the_rest(scaling):
+    """A debt beyond the saturated damper (50 N s/m on 0.2 kg at 500 Hz): the damper removes
+    50 * 0.1^2 * Ts = 1 mJ, the scaling stage then cuts the rest of the force along the velocity
+    (5 N * 0.1 m/s * Ts = 1 mJ) and adds no second damper; without scaling only the damper acts.
+    Catches a second damper after the scaling, the scaling stage ignoring the switch."""
+    Ts = 0.002
+    layer = EnergyLayer(Ts, 1e-5, 500.0, release=0.1, scaling=scaling)
+    f, v = np.array([0.0, 10.0, 0.0]), np.array([0.0, 0.1, 0.0])
+    df, removed = layer.control(1.0, f, v, 0.2)
+    if scaling:
+        np.testing.assert_allclose(f + df, 0.0, atol=1e-12)
+        assert removed == pytest.approx(2e-3)
+    else:
+        np.testing.assert_allclose(f + df, [0.0, 5.0, 0.0])
+        assert removed == pytest.approx(1e-3)
+    assert layer.alpha == pytest.approx(50.0)

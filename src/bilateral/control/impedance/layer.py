@@ -42,10 +42,12 @@ instead of 0.3-0.7 mJ. This is the force
 modulation of the two-layer approach (Franken et al. 2011); the observer then books what it
 achieved like any other dissipation.
 
-Smooth release (``modulation_release > 0``): the two stages give way to one damper at the
-leader whose coefficient rises at once to what the debt needs and then decays by
-``exp(-Ts / release)`` per period (:meth:`EnergyLayer.damp`): the leader force stops switching
-with each period's debt, at the cost of the scaling stage (``docs/ch4.md`` has both measured).
+Smooth release (``modulation_release > 0``): the damper comes first and keeps a memory. Its
+coefficient rises at once to what the debt needs and then decays by ``exp(-Ts / release)``
+per period (:meth:`EnergyLayer.damp`), so the leader force no longer switches with each
+period's debt; the scaling stage (``modulation_scaling``, on by default) then takes only what
+the saturated damper leaves. Without scaling the leader force is smoothest, but when the
+handle barely moves a damper removes almost nothing (``docs/ch4.md`` has all three measured).
 
 With the layer, the filter never counts the follower reference's motion as dissipation (a
 positive ``lambda_4`` is left out of its constraint, :mod:`~bilateral.control.impedance.kernel`):
@@ -100,15 +102,21 @@ class RobotPortObserver:
 
 class EnergyLayer:
     """Observers at both ports, the tank of observed dissipation and the passivity controller
-    (``release > 0``: the smooth damper of :meth:`damp`)."""
+    (``release > 0``: the damper of :meth:`damp` first; ``scaling``: the force scaling)."""
 
     def __init__(
-        self, Ts: float, capacity: float, alpha_max: float, count_friction: bool = True, release: float = 0.0
+        self,
+        Ts: float,
+        capacity: float,
+        alpha_max: float,
+        count_friction: bool = True,
+        release: float = 0.0,
+        scaling: bool = True,
     ) -> None:
         self.Ts, self.capacity, self.alpha_max = Ts, capacity, alpha_max
         self.count_friction = count_friction
         self.decay = float(np.exp(-Ts / release)) if release > 0.0 else 0.0
-        self.smooth = release > 0.0
+        self.scaling = scaling
         self.reset(0.0)
 
     def reset(self, tank: float) -> None:
@@ -130,23 +138,35 @@ class EnergyLayer:
         self._V = V
         return self.tank
 
-    def modulate(
-        self, debt: float, forces: list[np.ndarray], velocities: list[np.ndarray], inertias: list[float]
-    ) -> tuple[list[np.ndarray], float, float]:
-        """Corrections of the robots' net forces that take ``debt`` [J] out of the next period;
-        with the energy removed [J] (as predicted) and the damping used."""
-        limits = [0.5 * m / self.Ts for m in inertias]
-        return modulate(debt, forces, velocities, limits, self.Ts, self.alpha_max)
+    def control(self, debt: float, force: np.ndarray, velocity: np.ndarray, inertia: float) -> tuple[np.ndarray, float]:
+        """The passivity controller at one port (net force ``force``, velocity ``velocity``, smallest
+        inertia ``inertia``): the correction of the force that takes ``debt`` [J] out of the next
+        period, and the energy it is predicted to remove [J]. Without release: scaling, then a
+        saturated damper (``modulate``); with release: the damper of :meth:`damp`, then scaling of
+        what it leaves (if ``scaling``)."""
+        if self.decay == 0.0 and self.scaling:
+            if debt <= 0.0:
+                self.alpha = 0.0
+                return np.zeros_like(force), 0.0
+            (df,), removed, self.alpha = modulate(
+                debt, [force], [velocity], [0.5 * inertia / self.Ts], self.Ts, self.alpha_max
+            )
+            return df, removed
+        df, removed = self.damp(debt, velocity, inertia)
+        if self.scaling and debt > removed:  # the scaling stage alone (no second damper)
+            (ds,), more, _ = modulate(debt - removed, [force + df], [velocity], [0.0], self.Ts, 0.0)
+            df, removed = df + ds, removed + more
+        return df, removed
 
-    def damp(self, debt: float, velocity: np.ndarray, inertia: float) -> tuple[np.ndarray, float, float]:
-        """The smooth passivity controller: a damper ``-alpha v`` whose coefficient rises at once
-        to what ``debt`` [J] needs over the next period (saturated like :meth:`modulate`'s) and
-        otherwise decays by ``exp(-Ts / release)`` per period. Returns the correction, the
-        energy it is predicted to remove [J] and ``alpha``."""
+    def damp(self, debt: float, velocity: np.ndarray, inertia: float) -> tuple[np.ndarray, float]:
+        """A damper ``-alpha v`` whose coefficient rises at once to what ``debt`` [J] needs over the
+        next period, saturated at ``alpha_max`` and at half the inertia over ``Ts``, and otherwise
+        decays by ``exp(-Ts / release)`` per period (at once without release). Returns the
+        correction and the energy it is predicted to remove [J]; ``alpha`` keeps the damping."""
         v2 = float(velocity @ velocity)
         limit = min(self.alpha_max, 0.5 * inertia / self.Ts)
         self.alpha = min(limit, max(passivity_damping(debt, v2, self.Ts, limit), self.decay * self.alpha))
-        return -self.alpha * velocity, self.alpha * v2 * self.Ts, self.alpha
+        return -self.alpha * velocity, self.alpha * v2 * self.Ts
 
     def hold(self, tau_l: np.ndarray, tau_f: np.ndarray) -> None:
         self.leader.hold(tau_l)

@@ -110,10 +110,12 @@ class PassivitySettings:
     reserve : capacity [J] of the layer's tank when ``tank`` is off (with ``tank`` on,
         ``tank_max``): the most observed dissipation the filter may spend later.
     modulation_damping_max : largest damping [N s/m] the passivity controller adds at a port.
-    modulation_release : time constant [s] of a smooth passivity controller: a damper alone,
-        whose coefficient rises at once to what a debt needs and then decays as
-        ``exp(-t / modulation_release)`` (no force scaling; a smoother leader force, see
+    modulation_release : time constant [s] of the passivity controller's damper: its coefficient
+        rises at once to what a debt needs and then decays as ``exp(-t / modulation_release)``,
+        and it acts before the scaling stage (a smoother leader force, see
         :mod:`~bilateral.control.impedance.layer`). 0: scaling, then a damper, each period anew.
+    modulation_scaling : the passivity controller's scaling stage (the leader's force that
+        delivers power scaled down along its velocity); False: the damper alone.
     """
 
     weights: tuple[float, float, float, float, float] = (-10.0, -10.0, -10.0, -10.0, 100.0)
@@ -132,6 +134,7 @@ class PassivitySettings:
     reserve: float = 1e-5
     modulation_damping_max: float = 500.0
     modulation_release: float = 0.0
+    modulation_scaling: bool = True
 
     def __post_init__(self) -> None:
         check_positive("tank_max", self.tank_max)

@@ -187,6 +187,7 @@ class VariableImpedanceTeleop:
             ps.modulation_damping_max,
             ps.device_damping,
             ps.modulation_release,
+            ps.modulation_scaling,
         )
 
     def reset(self, x_l: np.ndarray, x_f: np.ndarray) -> None:
@@ -253,12 +254,9 @@ class VariableImpedanceTeleop:
             f_f = f_f + F.D @ F.xd
         alpha = modulated = 0.0
         debt = -(tank + out.omega * self.Ts)  # the tank's level at the end of the period, as booked
-        if self._layer_on and self.layer.smooth:  # a damper that releases slowly
-            df_l, modulated, alpha = self.layer.damp(debt, L.xd, m_l)
-            f_l = f_l + df_l
-        elif self._layer_on and debt > 0.0:  # the passivity controller pays what the tank cannot
-            (df_l,), modulated, alpha = self.layer.modulate(debt, [f_l - L.g], [L.xd], [m_l])
-            f_l = f_l + df_l
+        if self._layer_on:  # the passivity controller pays what the tank cannot
+            df_l, modulated = self.layer.control(debt, f_l - L.g, L.xd, m_l)
+            f_l, alpha = f_l + df_l, self.layer.alpha
         cmd = VICCommand(f_l, f_f, L.J.T @ f_l, F.J.T @ f_f)
         self.layer.hold(cmd.tau_l, cmd.tau_f)
         lay = self.layer
