@@ -80,3 +80,60 @@ def test_bench_prints_a_benchmarks_own_table_and_writes_json(tmp_path, monkeypat
     assert "fake quality" in out.output and "23/24" in out.output
     assert "a-method-with-a-long-name" in out.output and "value-number-four-y" in out.output
     assert json.loads((tmp_path / "b.json").read_text())["benchmarks"][0]["table"]["rows"][0][2] == "23/24"
+
+
+def test_trial_table_prints_every_tuners_trials():
+    """The trial table after a run: the transparency tuner's weights by name, the design and the
+    weight tuners' trials as recorded (nested parameters flattened, short vectors joined, flags).
+    Catches: the table reading the transparency tuner's keys from every tuner's trials."""
+    import io
+
+    from rich.console import Console
+
+    from bilateral.cli import print_trial_table
+
+    summaries = {
+        "ch2": {"trials": [{"index": 0, "phi": [1.0, 2.0, 3.0, 4.0, 5.0], "beta": None, "metric": 0.25}]},
+        "ch3": {
+            "trials": [
+                {
+                    "index": 0,
+                    "params": {"lam": 0.5, "rho": 0.9, "N": 10},
+                    "failed": False,
+                    "closest_approach": 1.2e-4,
+                    "reason": "text is left out",
+                }
+            ]
+        },  # fmt: skip
+        "ch4": {
+            "trials": [
+                {
+                    "index": 0,
+                    "magnitudes": [10.0, 0.1, 20.0, 3.0],
+                    "score": 3.4e-3,
+                    "feasible": True,
+                    "weights": [-10.0, -0.1, -20.0, -3.0, 100.0],
+                }
+            ]
+        },  # fmt: skip
+    }
+    expected = {"ch2": ["phi1 (Q x)", "init", "0.25"], "ch3": ["params.lam", "0.9", "closest_approach", "0.00012", "no"],
+                "ch4": ["magnitudes", "10, 0.1, 20, 3", "0.0034", "yes"]}  # fmt: skip
+    for name, summary in summaries.items():
+        buf = io.StringIO()
+        print_trial_table(summary, Console(file=buf, width=80))
+        text = buf.getvalue()
+        assert "trials" in text
+        for piece in expected[name]:
+            assert piece in text, (name, piece, text)
+        assert "text is left out" not in text
+
+
+def test_run_of_the_weight_tuner_ends_with_its_trial_table(tmp_path):
+    """``bilateral run ch4-tune-weights`` (three short trials) prints its trials and exits 0.
+    Catches: the trial table failing after the results were written."""
+    sets = ["sim.duration=0.3", "tune.n_trials=3", "tune.n_initial=2", "tune.n_candidates=200", "tune.gp_restarts=1"]
+    args = ["run", "ch4-tune-weights", "--out", str(tmp_path), "--no-plots", *(a for s in sets for a in ("--set", s))]
+    out = CliRunner().invoke(main, args)
+    assert out.exit_code == 0, out.output
+    assert "magnitudes" in out.output and "feasible" in out.output

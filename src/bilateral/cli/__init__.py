@@ -45,23 +45,57 @@ def scenarios() -> None:
         click.echo(f"{name:24s} {desc}")
 
 
+def _cell(value: Any) -> str | None:
+    """A trial's value as a table cell: numbers, flags and short numeric vectors; None otherwise."""
+    if isinstance(value, bool):
+        return "yes" if value else "no"
+    if isinstance(value, int | float):
+        return f"{value:.4g}"
+    if isinstance(value, list) and 0 < len(value) <= 6 and all(isinstance(v, int | float) for v in value):
+        return ", ".join(f"{v:.3g}" for v in value)
+    return None
+
+
+def _trial_cells(trial: dict[str, Any]) -> dict[str, str]:
+    """Every value of a trial that fits a cell, nested dictionaries flattened as ``key.sub``."""
+    cells: dict[str, str] = {}
+    for key, value in trial.items():
+        items = value.items() if isinstance(value, dict) else [("", value)]
+        for sub, v in items:
+            cell = _cell(v)
+            if cell is not None:
+                cells[f"{key}.{sub}" if sub else key] = cell
+    return cells
+
+
 def print_trial_table(summary: dict, console: Any) -> None:
+    """The tuning trials of a run: the transparency tuner's weights by name, any other tuner's
+    trial values as they are recorded."""
+    from rich.console import Console
     from rich.table import Table
 
     trials = summary.get("trials")
     if not trials:
         return
     table = Table(title="trials")
-    for col in ("#", "phi1 (Q x)", "phi2 (Q xd)", "phi3 (Q f)", "phi4 (R f_l)", "phi5 (R f_f)", "beta", "metric"):
-        table.add_column(col, justify="right")
-    for t in trials:
-        beta = "init" if t.get("beta") is None else f"{t['beta']:.2f}"
-        table.add_row(str(t["index"]), *(f"{p:.4g}" for p in t["phi"]), beta, f"{t['metric']:.4g}")
-    if "validation" in summary and "gp_minimizer" in summary:
-        table.add_row(
-            "val", *(f"{p:.4g}" for p in summary["gp_minimizer"]["phi"]), "-", f"{summary['validation']['metric']:.4g}"
-        )
-    console.print(table)
+    if "phi" in trials[0]:
+        for col in ("#", "phi1 (Q x)", "phi2 (Q xd)", "phi3 (Q f)", "phi4 (R f_l)", "phi5 (R f_f)", "beta", "metric"):
+            table.add_column(col, justify="right")
+        for t in trials:
+            beta = "init" if t.get("beta") is None else f"{t['beta']:.2f}"
+            table.add_row(str(t["index"]), *(f"{p:.4g}" for p in t["phi"]), beta, f"{t['metric']:.4g}")
+        if "validation" in summary and "gp_minimizer" in summary:
+            row = (f"{p:.4g}" for p in summary["gp_minimizer"]["phi"])
+            table.add_row("val", *row, "-", f"{summary['validation']['metric']:.4g}")
+    else:
+        rows = [_trial_cells(t) for t in trials]
+        columns = list(dict.fromkeys(k for r in rows for k in r))
+        for col in columns:
+            table.add_column("#" if col == "index" else col, justify="right", overflow="fold")
+        for r in rows:
+            table.add_row(*(r.get(col, "-") for col in columns))
+    # as wide as the table needs, on the reporter's stream (a pipe's 80 columns would fold it)
+    Console(file=console.file, width=max(160, console.width)).print(table)
 
 
 @main.command()
