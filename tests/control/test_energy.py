@@ -138,13 +138,14 @@ def test_smooth_damper_rises_at_once_and_releases_slowly():
     Ts, release = 0.002, 0.02
     layer = EnergyLayer(Ts, 1e-5, 500.0, release=release)
     v = np.array([0.0, 0.1, 0.0])
-    df, removed = layer.damp(1e-5, v, 0.2)  # needs 1e-5 / (Ts 0.01) = 0.5 N s/m
+    limit = 0.5 * 0.2 / Ts  # a held damper on 0.2 kg
+    df, removed = layer.damp(1e-5, v, limit)  # needs 1e-5 / (Ts 0.01) = 0.5 N s/m
     assert layer.alpha == pytest.approx(0.5) and removed == pytest.approx(1e-5)
     np.testing.assert_allclose(df, -0.5 * v)
-    _, removed = layer.damp(0.0, v, 0.2)
+    _, removed = layer.damp(0.0, v, limit)
     assert layer.alpha == pytest.approx(0.5 * np.exp(-Ts / release))
     assert removed == pytest.approx(layer.alpha * 0.01 * Ts)
-    layer.damp(1.0, v, 0.2)  # a debt beyond what a held damper may take
+    layer.damp(1.0, v, limit)  # a debt beyond what a held damper may take
     assert layer.alpha == pytest.approx(0.5 * 0.2 / Ts)
     with pytest.raises(InputError, match="modulation_release"):
         PassivitySettings(modulation_release=-1.0)
@@ -159,7 +160,7 @@ def test_with_release_the_damper_comes_first_and_scaling_takes_only_the_rest(sca
     Ts = 0.002
     layer = EnergyLayer(Ts, 1e-5, 500.0, release=0.1, scaling=scaling)
     f, v = np.array([0.0, 10.0, 0.0]), np.array([0.0, 0.1, 0.0])
-    df, removed = layer.control(1.0, f, v, 0.2)
+    df, removed = layer.control(1.0, f, v, 0.5 * 0.2 / Ts)
     if scaling:
         np.testing.assert_allclose(f + df, 0.0, atol=1e-12)
         assert removed == pytest.approx(2e-3)

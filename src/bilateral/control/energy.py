@@ -56,6 +56,12 @@ class HeldEffortObserver:
         self._u = np.array(u, dtype=float)
 
 
+def held_damping_limit(H: np.ndarray, Ts: float) -> float:
+    """Largest damping [N s/m] that a force held over a period ``Ts`` may apply to a robot of
+    task-space inertia ``H`` without reversing its velocity: half its smallest inertia over ``Ts``."""
+    return 0.5 * float(np.linalg.eigvalsh(H)[0]) / Ts
+
+
 def passivity_damping(debt: float, speeds_squared: float, Ts: float, alpha_max: float) -> float:
     """Damping [N s/m] that absorbs ``debt`` [J] over one period ``Ts`` at ports moving with
     ``sum_i |v_i|^2 = speeds_squared``, saturated at ``alpha_max`` (0 when there is no debt

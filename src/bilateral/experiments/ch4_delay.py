@@ -23,6 +23,7 @@ from typing import Any, Literal
 import numpy as np
 
 from bilateral.channel import Channel, ChannelSettings
+from bilateral.control.energy import held_damping_limit
 from bilateral.control.impedance import VariableImpedanceTeleop
 from bilateral.control.impedance.delay import SCHEMES, ChannelScheme, make_scheme
 from bilateral.control.impedance.layer import RobotPortObserver
@@ -109,7 +110,7 @@ class LeaderHalf:
         f_r = self.scheme.leader_force(rx, L.xd)
         # the damping gain decided at the follower site, at most what a held force can apply to
         # the leader's inertia without reversing its velocity (beta_5 Ts <= m / 2)
-        beta5 = min(self._beta5, 0.5 * float(np.linalg.eigvalsh(L.H)[0]) / self.Ts)
+        beta5 = min(self._beta5, held_damping_limit(L.H, self.Ts))
         f_l = L.g + f_r - beta5 * L.xd
         tau_l = L.J.T @ f_l
         self.observer.hold(tau_l)

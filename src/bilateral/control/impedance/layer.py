@@ -138,33 +138,29 @@ class EnergyLayer:
         self._V = V
         return self.tank
 
-    def control(self, debt: float, force: np.ndarray, velocity: np.ndarray, inertia: float) -> tuple[np.ndarray, float]:
-        """The passivity controller at one port (net force ``force``, velocity ``velocity``, smallest
-        inertia ``inertia``): the correction of the force that takes ``debt`` [J] out of the next
-        period, and the energy it is predicted to remove [J]. Without release: scaling, then a
-        saturated damper (``modulate``); with release: the damper of :meth:`damp`, then scaling of
-        what it leaves (if ``scaling``)."""
+    def control(self, debt: float, force: np.ndarray, velocity: np.ndarray, limit: float) -> tuple[np.ndarray, float]:
+        """The passivity controller at one port (net force ``force``, velocity ``velocity``, the
+        port's held-damper limit ``limit`` [N s/m], :func:`~bilateral.control.energy.held_damping_limit`):
+        the correction of the force that takes ``debt`` [J] out of the next period, and the energy
+        it is predicted to remove [J]. Without release: scaling, then a saturated damper
+        (``modulate``); with release: the damper of :meth:`damp`, then scaling of what it leaves
+        (if ``scaling``)."""
         if self.decay == 0.0 and self.scaling:
-            if debt <= 0.0:
-                self.alpha = 0.0
-                return np.zeros_like(force), 0.0
-            (df,), removed, self.alpha = modulate(
-                debt, [force], [velocity], [0.5 * inertia / self.Ts], self.Ts, self.alpha_max
-            )
+            (df,), removed, self.alpha = modulate(debt, [force], [velocity], [limit], self.Ts, self.alpha_max)
             return df, removed
-        df, removed = self.damp(debt, velocity, inertia)
+        df, removed = self.damp(debt, velocity, limit)
         if self.scaling and debt > removed:  # the scaling stage alone (no second damper)
             (ds,), more, _ = modulate(debt - removed, [force + df], [velocity], [0.0], self.Ts, 0.0)
             df, removed = df + ds, removed + more
         return df, removed
 
-    def damp(self, debt: float, velocity: np.ndarray, inertia: float) -> tuple[np.ndarray, float]:
+    def damp(self, debt: float, velocity: np.ndarray, limit: float) -> tuple[np.ndarray, float]:
         """A damper ``-alpha v`` whose coefficient rises at once to what ``debt`` [J] needs over the
-        next period, saturated at ``alpha_max`` and at half the inertia over ``Ts``, and otherwise
+        next period, saturated at ``alpha_max`` and at the held-damper ``limit``, and otherwise
         decays by ``exp(-Ts / release)`` per period (at once without release). Returns the
         correction and the energy it is predicted to remove [J]; ``alpha`` keeps the damping."""
         v2 = float(velocity @ velocity)
-        limit = min(self.alpha_max, 0.5 * inertia / self.Ts)
+        limit = min(self.alpha_max, limit)
         self.alpha = min(limit, max(passivity_damping(debt, v2, self.Ts, limit), self.decay * self.alpha))
         return -self.alpha * velocity, self.alpha * v2 * self.Ts
 

@@ -31,6 +31,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from bilateral.control.energy import held_damping_limit
 from bilateral.control.impedance.layer import EnergyLayer
 from bilateral.control.impedance.passivity import PassivityFilter, PassivityInput, PassivitySettings
 from bilateral.models.robot3dof import TaskSpaceTerms
@@ -205,7 +206,8 @@ class VariableImpedanceTeleop:
         # the filter names any measurement of the wrong shape, NaN or infinite, and any
         # desired matrix that is not symmetric positive semi-definite
         K_f_d, D_f_d = self.profile(F.x, obs.t)
-        m_l = float(np.linalg.eigvalsh(L.H)[0]) if self._layer_on else 0.0
+        # a held damping force must not reverse the leader's velocity: beta_5 Ts <= m / 2
+        damping_limit = held_damping_limit(L.H, self.Ts) if self._layer_on else 0.0
         z = PassivityInput(
             L.x,
             L.xd,
@@ -217,8 +219,7 @@ class VariableImpedanceTeleop:
             self._D_l_d,
             D_f_d,
             L.D if self.settings.passivity.device_damping else None,
-            # a held damping force must not reverse the leader's velocity: beta_5 Ts <= m / 2
-            0.5 * m_l / self.Ts if self._layer_on else None,
+            damping_limit if self._layer_on else None,
             obs.beta4_limit,
         )
         tank = self.layer.observe(L, F, storage)
@@ -255,7 +256,7 @@ class VariableImpedanceTeleop:
         alpha = modulated = 0.0
         debt = -(tank + out.omega * self.Ts)  # the tank's level at the end of the period, as booked
         if self._layer_on:  # the passivity controller pays what the tank cannot
-            df_l, modulated = self.layer.control(debt, f_l - L.g, L.xd, m_l)
+            df_l, modulated = self.layer.control(debt, f_l - L.g, L.xd, damping_limit)
             f_l, alpha = f_l + df_l, self.layer.alpha
         cmd = VICCommand(f_l, f_f, L.J.T @ f_l, F.J.T @ f_f)
         self.layer.hold(cmd.tau_l, cmd.tau_f)
