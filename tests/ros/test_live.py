@@ -9,7 +9,9 @@ topics differ; the reference decoder reports trailing bytes), a topic or schema 
 differ), a message stamped with the send time instead of the sample's ``t`` (no pushed sample at that
 stamp), a push that waits on a lock the sender holds while it works (in most runs: it must meet a
 tick), a ring that does not count what it dropped, a sender stuck on a sample it cannot read, the
-passivity margin computed from another reference storage than the first sample's.
+passivity margin computed from another reference storage than the first sample's, a second
+trajectory's loop topics computed over the first trajectory's periods too (wrong figures, and
+one tick that read 3 500 periods at once made a 500 Hz loop overrun).
 """
 
 import json
@@ -29,6 +31,7 @@ from bilateral.ros.cdr import msgdef, serialize
 from bilateral.ros.live import LiveSettings, LiveView
 from bilateral.ros.messages import recorded_signals, sample_signals, topics_of
 from bilateral.runtime import LoopSettings, RealtimeLoop
+from bilateral.runtime.loop import LoopStats
 
 from .conftest import plain
 
@@ -145,6 +148,24 @@ def test_the_mcap_export_holds_the_messages_of_the_pushed_samples(tmp_path, make
 
 
 # ---------------------------------------------------------------------------------------- the ring
+def test_a_second_trajectory_on_the_same_loop_record_reads_its_own_periods():
+    """Two closed loops paced by one record (the driver's pacer): the second trajectory's
+    ``loop/exec_us`` and ``loop/overruns`` cover its periods only."""
+    st = LoopStats(0.002)
+    live = LiveView(LiveSettings(port=0))
+    live.begin("first", st)
+    st.exec_us.extend([5000.0] * 3500)
+    st.overrun.extend([True] * 3500)
+    live.begin("second", st)
+    st.exec_us.extend([100.0, 300.0])
+    st.overrun.extend([False, False])
+    sent: dict[str, list[float]] = {}
+    live._send = lambda topic, msg_type, build, ns: sent.__setitem__(topic, list(build().data))
+    live._send_loop(live._stream, 0)
+    assert sent["/second/loop/exec_us"] == [100.0, 200.0, 300.0]
+    assert sent["/second/loop/overruns"] == [0.0, 0.0]
+
+
 def test_a_view_that_has_not_started_keeps_the_newest_and_counts_the_dropped():
     live = LiveView(LiveSettings(port=0, buffer=1000))
     for k in range(10_000):

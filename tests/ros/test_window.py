@@ -3,10 +3,12 @@ for ``fraction`` of a period after each mark, the period the mean interval betwe
 without marks; a wait that ends with the first mark after its ``after``; a watcher that takes the
 marking thread's scheduling.
 
-Mutations caught: a window that never closes (or never opens) after a mark, a period taken from
+Mutations caught: a window that never closes (or never opens) after a mark, a window open
+while a loop marks but its period is not measured yet (the watchers' start-up work then falls in
+the loop's first periods), a period taken from
 the shortest or the latest interval (a late mark and the next one, or the gap between two closed
 loops, would shrink the window to nothing or stretch it into the loop's next spin), a wait that ends with any mark however soon, a watcher that
-keeps its own scheduling or goes on asking for a thread that has ended.
+keeps its own scheduling (or takes the loop's own priority) or goes on asking for a thread that has ended.
 """
 
 from __future__ import annotations
@@ -51,6 +53,21 @@ def test_open_for_a_fraction_of_the_period_after_each_mark(clock):
     assert win.is_open()
 
 
+def test_shut_while_the_period_is_not_known(clock):
+    """The first marks of a loop: shut (even long after a mark) until four intervals measure the
+    period; then open after each mark as usual."""
+    win = IdleWindow(fraction=0.4)
+    win.mark()
+    assert not win.is_open()
+    _marks(win, clock, 3, 2 * MS)
+    clock.now += int(0.1 * 2 * MS)
+    assert not win.is_open()  # three intervals: the period is not known yet
+    clock.now += int(0.9 * 2 * MS)
+    win.mark()
+    clock.now += int(0.1 * 2 * MS)
+    assert win.is_open()  # four intervals: 2 ms
+
+
 def test_the_period_is_the_mean_interval(clock):
     """A late mark (a period that overran) and the early one after it leave the 2 ms period; so
     does the gap between two closed loops (0.5 s), after which the period is measured anew."""
@@ -89,10 +106,14 @@ def test_a_wait_ends_with_the_first_mark_after_its_delay(clock):
 
 
 def test_the_watcher_takes_the_loops_scheduling(monkeypatch, clock):
-    """The policy and priority of the thread that marks, looked up by its native id; a thread
-    that has ended is not asked again."""
+    """The policy of the thread that marks and one priority below its own (a watcher at the
+    loop's priority cannot be preempted by the loop's wake), looked up by its native id; a
+    thread that has ended is not asked again."""
     calls: list[tuple] = []
     fake_os = types.SimpleNamespace(
+        SCHED_OTHER=0,
+        SCHED_FIFO=1,
+        SCHED_RR=2,
         sched_getscheduler=lambda tid: (calls.append(("get", tid)), 1)[1],  # SCHED_FIFO
         sched_getparam=lambda tid: types.SimpleNamespace(sched_priority=80),
         sched_setscheduler=lambda pid, policy, param: calls.append(("set", pid, policy, param.sched_priority)),
@@ -107,7 +128,7 @@ def test_the_watcher_takes_the_loops_scheduling(monkeypatch, clock):
     loop.join()
     clock.now += 200 * MS
     win.follow_loop()
-    assert calls == [("get", loop.native_id), ("set", 0, 1, 80)]
+    assert calls == [("get", loop.native_id), ("set", 0, 1, 79)]
     clock.now += 200 * MS
     win.follow_loop()
     assert calls[-1] == ("get", loop.native_id)  # the same: nothing set again

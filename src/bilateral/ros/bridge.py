@@ -95,6 +95,8 @@ class RosBridge:
         Where and how.
     topics : TopicMap
         The signals and their topics (:meth:`TopicMap.from_signals`).
+    window : IdleWindow, optional
+        The loop's idle window (a new one if omitted).
 
     Notes
     -----
@@ -102,7 +104,7 @@ class RosBridge:
     period from the loop, :meth:`close` it at the end. The first three are for one loop thread.
     """
 
-    def __init__(self, settings: RosSettings, topics: TopicMap) -> None:
+    def __init__(self, settings: RosSettings, topics: TopicMap, window: IdleWindow | None = None) -> None:
         if not isinstance(settings, RosSettings):
             raise InputError("settings", f"a RosSettings, got {type(settings).__name__}")
         self.settings = settings
@@ -147,7 +149,7 @@ class RosBridge:
         """The liveliness tokens declared (empty until the session opens)."""
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        self.window = IdleWindow()
+        self.window = window if window is not None else IdleWindow()
         """When the thread may run: after each period's end (:meth:`push`, :meth:`mark`)."""
         self._drained: tuple[np.ndarray, np.ndarray, list[Any]] = (np.zeros(0), np.zeros((0, 0)), [])
         self._n_drained = 0

@@ -153,6 +153,10 @@ class _Stream:
         self.seen: LoopStats | None = None  # the record read so far
         self.V0: float | None = None
         self.read = {"period_us": 0, "wake_us": 0, "exec_us": 0, "overrun": 0}
+        st = getattr(source, "stats", source)
+        if isinstance(st, LoopStats):  # a record that goes on from an earlier trajectory: its periods
+            self.seen = st  # are that trajectory's, not read again for this one
+            self.read = {key: len(getattr(st, key)) for key in self.read}
         self.n_overrun, self.margin_min, self.started = 0, math.inf, False
         self.latest: tuple[float, Mapping[str, Any], float | None] | None = None  # t, values, margin
 
@@ -339,6 +343,9 @@ class LiveView:
                 if not self._queue:
                     due = max(due + period, time.monotonic())  # after a stall, no burst of catch-up ticks
                     self._tick()
+                    if not stopping and self._queue:
+                        self.window.wait(period)  # the sends begin with the next window, a whole one
+                        continue
                 self._flush(None if stopping else self.window.is_open)
             except Exception as exc:  # noqa: BLE001 - the live view never ends the run
                 self._queue.clear()

@@ -2,18 +2,25 @@
 
 :class:`RosTap` has the interface the experiment driver and
 :class:`~bilateral.teleoperation.session.Teleoperation` hand every recorded period to
-(``begin(name, loop)``, ``push(t, values)``). At the first sample of a closed loop it builds the
-topic map from the signals' shapes (the MCAP export's, :mod:`bilateral.ros.messages`) and starts
-a :class:`~bilateral.ros.bridge.RosBridge` (its thread opens the Zenoh session; the loop never
-waits for it; rosbags is loaded when the tap is made, before the run). Each period it writes
-the signals into one preallocated frame and pushes it only when a publication tick of
-``rate_hz`` fell since the last one: a period between ticks costs one comparison and no copy.
+(``begin(name, loop)``, ``push(t, values)``). The topic map follows the signals' shapes (the
+MCAP export's, :mod:`bilateral.ros.messages`), which the first sample of a closed loop shows:
+building it and the :class:`~bilateral.ros.bridge.RosBridge` takes 1.5-2 ms of Python, more than
+a 500 Hz loop's idle time, so the first sample starts a builder thread instead, which waits for
+the loop's idle window (:class:`~bilateral.ros.window.IdleWindow`, shared with the bridge), builds
+both and starts the bridge (whose thread opens the Zenoh session). The samples of the ticks
+before the bridge exists are kept (references, at most ``PENDING_MAX``; beyond that counted in
+``n_pending_dropped``) and handed to the bridge at the first push after it exists, so a run's
+first messages are published too. rosbags is loaded when the tap is made, before the run. Each
+period the tap writes the signals into one preallocated frame and pushes it only when a
+publication tick of ``rate_hz`` fell since the last one: a period between ticks costs one
+comparison and no copy.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 from collections.abc import Iterable, Mapping
 from typing import Any
 
@@ -23,8 +30,12 @@ from bilateral.ros.bridge import RosBridge
 from bilateral.ros.cdr import warm_up
 from bilateral.ros.messages import ROBOTS, TopicMap, sample_signals, topics_of
 from bilateral.ros.settings import RosSettings
+from bilateral.ros.window import IdleWindow
 
-__all__ = ["RosTap"]
+__all__ = ["PENDING_MAX", "RosTap"]
+
+PENDING_MAX = 256
+"""The most samples kept for the bridge while its builder works (2.5 s at 100 Hz)."""
 
 
 class RosTap:
@@ -55,6 +66,11 @@ class RosTap:
         self._frame = np.zeros(0)
         self._rate = float(settings.rate_hz)
         self._last_tick = -1
+        self.window = IdleWindow()
+        self._pending: list[tuple[float, Mapping[str, object]]] = []
+        self._n_pending_dropped = 0
+        self._builder: threading.Thread | None = None
+        self._build_error: BaseException | None = None
 
     def begin(self, name: str, loop: Any) -> None:
         """A closed loop called ``name`` starts (``loop``: its statistics).
@@ -69,12 +85,36 @@ class RosTap:
         self._last_tick = -1
 
     def _build(self, values: Mapping[str, object]) -> None:
-        shapes, texts = sample_signals(values)
-        topics = TopicMap.from_signals(shapes, texts, self.robots)
-        self._frame = topics.frame()
-        self._views = topics.views(self._frame)
-        self._names, self._texts = tuple(self._views), topics.texts
-        self.bridge = RosBridge(self.settings, topics).start()
+        """The builder thread: in the loop's idle time, the topic map, the frame and the bridge."""
+        try:
+            self._next_window()
+            self.window.follow_loop()
+            shapes, texts = sample_signals(values)
+            topics = TopicMap.from_signals(shapes, texts, self.robots)  # about 1 ms for ch4's 32 topics
+            self._next_window()
+            frame = topics.frame()
+            self._views = topics.views(frame)
+            self._names, self._texts, self._frame = tuple(self._views), topics.texts, frame
+            self._next_window()
+            bridge = RosBridge(self.settings, topics, self.window)  # about 1 ms too
+            self._next_window()
+            self.bridge = bridge.start()  # last: the loop reads it
+        except BaseException as exc:  # raised in the loop at its next push
+            self._build_error = exc
+
+    def _next_window(self) -> None:
+        """Return at the start of the loop's next idle window (a whole one for the next step of
+        the build; at once when no loop marks)."""
+        self.window.wait(0.05)
+        while not self.window.is_open():
+            self.window.wait(0.05)
+
+    def _send(self, bridge: RosBridge, t: float, values: Mapping[str, object]) -> None:
+        for name in self._names:
+            self._views[name][...] = values[name]
+        for name in self._texts:
+            bridge.set_text(name, str(values[name]))
+        bridge.push(t, self._frame)
 
     def push(self, t: float, values: Mapping[str, object]) -> None:
         """One period's recorded ``values`` at time ``t`` [s]: copied into the frame and queued
@@ -88,28 +128,45 @@ class RosTap:
             The period's recorded signals.
         """
         tick = math.floor(t * self._rate + 1e-9)
-        if tick == self._last_tick and self.bridge is not None:
-            self.bridge.mark()  # the bridge's thread runs after the period, not during it
+        bridge = self.bridge
+        if tick == self._last_tick:
+            self.window.mark()  # the watchers' threads run after the period, not during it
             return
         self._last_tick = tick
-        if self.bridge is None:
-            self._build(values)
-        bridge = self.bridge
         if bridge is None:
+            if self._build_error is not None:
+                raise self._build_error
+            if self._builder is None:
+                self._builder = threading.Thread(target=self._build, args=(values,), name="bilateral-ros-build",
+                                                 daemon=True)  # fmt: skip
+                self._builder.start()
+            if len(self._pending) < PENDING_MAX:
+                self._pending.append((t, values))
+            else:
+                self._n_pending_dropped += 1
+            self.window.mark()
             return
-        for name in self._names:
-            self._views[name][...] = values[name]
-        for name in self._texts:
-            bridge.set_text(name, str(values[name]))
-        bridge.push(t, self._frame)
+        if self._pending:
+            for t_kept, kept in self._pending:
+                self._send(bridge, t_kept, kept)
+            self._pending.clear()
+        self._send(bridge, t, values)
 
     def stats(self) -> dict[str, Any]:
         """What the bridge did (published, dropped, refused), as plain values ({} before it started)."""
         if self.bridge is None:
             return {}
-        return dataclasses.asdict(self.bridge.stats())
+        return dataclasses.asdict(self.bridge.stats()) | {"n_pending_dropped": self._n_pending_dropped}
 
     def close(self) -> None:
-        """Stop the bridge's thread (its session closed)."""
-        if self.bridge is not None:
-            self.bridge.close()
+        """Wait for the builder, hand the bridge what it has not had yet, and stop the bridge's
+        thread (which publishes what is left and closes the session)."""
+        self.window.wake()
+        if self._builder is not None:
+            self._builder.join(5.0)
+        bridge = self.bridge
+        if bridge is not None:
+            for t_kept, kept in self._pending:
+                self._send(bridge, t_kept, kept)
+            self._pending.clear()
+            bridge.close()

@@ -9,7 +9,10 @@ watcher's thread, woken by the mark, works from it for at most ``fraction`` of a
 message at a time, then sleeps until a later mark. The period ``P`` is the mean interval between
 marks over the last seconds (a late mark, and the next one early after it, do not change it; the
 gap between two closed loops starts a new measure); without marks for ``idle_s`` (no loop, or a
-loop that has ended) the window is always open.
+loop that has ended) the window is always open. While a loop marks but its period is not measured
+yet (its first ``_MIN_MARKS`` periods), the window stays shut: a watcher's start-up work (the
+Zenoh session and its declarations, the live view's channels) would otherwise fall into the loop's
+first periods and make some of them overrun (measured: periods of 3-10 ms at 500 Hz).
 
 The window ends before the loop's next spin when the period's work up to the mark ``W_m`` and
 the spin ``S`` before each deadline (300 us by default) leave room: ``W_m + fraction P < P - S``;
@@ -19,10 +22,12 @@ the interpreter with the watcher at the window's start: it takes longer, the dea
 move. (A window placed after the loop's whole work by its statistics, ``W`` to ``P - S - W``
 after the mark, was measured too: shorter work per period, but later wakes.)
 
-A watcher's thread also takes the loop's scheduling policy and priority (:meth:`follow_loop`:
-``SCHED_FIFO`` at the loop's priority while a paced loop runs, the loop's normal policy after):
-a thread that holds the interpreter lock and is preempted by another process would make the
-loop wait for it, however short its work.
+A watcher's thread also takes the loop's scheduling policy, one priority below the loop's
+(:meth:`follow_loop`: ``SCHED_FIFO`` at the loop's priority less one while a paced loop runs,
+the loop's normal policy after): a thread that holds the interpreter lock and is preempted by
+another process would make the loop wait for it, however short its work; and a watcher at the
+loop's own priority could not be preempted by the loop's wake (``SCHED_FIFO`` threads of one
+priority run until they block), which measured wakes 1.3-1.6 ms late at 500 Hz on two cores.
 """
 
 from __future__ import annotations
@@ -84,9 +89,9 @@ class IdleWindow:
 
     # ------------------------------------------------------------ the watcher's side
     def follow_loop(self) -> None:
-        """Give the calling (watcher's) thread the scheduling policy and priority of the thread that
-        marks, looked up at most every 0.1 s; where the system refuses or has no such call, nothing
-        changes."""
+        """Give the calling (watcher's) thread the scheduling policy of the thread that marks and
+        the priority below its own (a real-time loop at priority 1: the normal policy), looked up
+        at most every 0.1 s; where the system refuses or has no such call, nothing changes."""
         now = time.perf_counter_ns()
         if not self._loop_tid or now - self._looked_ns < _FOLLOW_NS:
             return
@@ -95,7 +100,10 @@ class IdleWindow:
             policy = os.sched_getscheduler(self._loop_tid)
             priority = os.sched_getparam(self._loop_tid).sched_priority
             if self._followed != (policy, priority):
-                os.sched_setscheduler(0, policy, os.sched_param(priority))  # Linux: this thread only
+                mine = (policy, priority - 1)
+                if policy in (os.SCHED_FIFO, os.SCHED_RR) and priority <= 1:
+                    mine = (os.SCHED_OTHER, 0)
+                os.sched_setscheduler(0, mine[0], os.sched_param(mine[1]))  # Linux: this thread only
                 self._followed = (policy, priority)
         except (OSError, AttributeError):  # the loop's thread has ended, not permitted, or not Linux
             self._loop_tid = 0
@@ -138,7 +146,7 @@ class IdleWindow:
             return True
         self._measure(mark, n, now)
         if not self._period_ns:
-            return True  # the period is not known yet
+            return False  # a loop marks but its period is not known yet: its first periods are its own
         return now - mark < self.fraction * self._period_ns
 
     def _measure(self, mark: int, n: int, now: int) -> None:
