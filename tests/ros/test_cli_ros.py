@@ -4,9 +4,11 @@ goes on; a bad namespace: exit 2 naming ``--ros-namespace``.
 
 Mutations caught: the bridge not handed to the closed loop, the decimation dropped (one sample
 per period instead of per tick) or inverted (nothing published), a blocking start without a
-router, a namespace left unchecked.
+router, a namespace left unchecked, the bridge's counts missing from ``summary.json`` (or
+counted before the bridge sent what it held).
 """
 
+import json
 import socket
 import threading
 import time
@@ -63,6 +65,8 @@ def test_the_run_is_published_at_the_set_rate_through_a_router(tmp_path):
     n = got[joint[0]]
     duration = float(np.load(out / "run.npz")["t"][-1])
     assert 0.5 * 50 * duration <= n <= 50 * duration + 5, (n, duration)  # decimated to 50 Hz, not 500
+    ros = json.loads((out / "summary.json").read_text())["watchers"]["ros"]
+    assert ros["n_pushed"] == ros["n_published"] == n and ros["n_ring_dropped"] == ros["n_pending_dropped"] == 0
 
 
 def test_without_a_router_the_run_goes_on(tmp_path):
@@ -70,6 +74,8 @@ def test_without_a_router_the_run_goes_on(tmp_path):
     r, out = run(tmp_path, "--ros", "--ros-router", f"tcp/127.0.0.1:{free_port()}")
     assert r.exit_code == 0, r.output
     assert (out / "run.npz").is_file() and time.monotonic() - t0 < 60
+    ros = json.loads((out / "summary.json").read_text())["watchers"]["ros"]
+    assert ros["n_published"] == 0 and ros["n_offline_dropped"] == ros["n_pushed"] > 0  # dropped, and counted
 
 
 def test_a_bad_namespace_is_refused_naming_it(tmp_path):

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import dataclasses
 import hashlib
 import time
 from collections.abc import Callable, Mapping, Sequence
@@ -309,13 +310,33 @@ def run_to_dir(
     except ExperimentFailure as exc:
         summary = dict(exc.result.summary if exc.result else {}, error=str(exc), source=loaded.source)
         summary.setdefault("status", "failed")
+        if taps:
+            summary["watchers"] = close_taps(taps)
         write_json(out_dir / "summary.json", summary)
         return RunOutcome(exc.exit_code, summary, None)
     summary = dict(result.summary, source=loaded.source)
+    if taps:
+        summary["watchers"] = close_taps(taps)
     if plotter is not None:
         summary["figures"] = [p.name for p in plotter(result, out_dir)]
     write_json(out_dir / "summary.json", summary)
     return RunOutcome(0, summary, result)
+
+
+def close_taps(taps: Sequence[Tap]) -> dict[str, Any]:
+    """Close each tap that can be closed (it sends what it still holds; closing again is a no-op)
+    and return what each did (its ``stats()``: published, dropped, refused), by its ``watcher``
+    name (``ros``, ``live``), for ``summary.json``'s ``watchers``."""
+    out: dict[str, Any] = {}
+    for tap in taps:
+        close, stats = getattr(tap, "close", None), getattr(tap, "stats", None)
+        if callable(close):
+            close()
+        if callable(stats):
+            got = stats()
+            got = dataclasses.asdict(got) if dataclasses.is_dataclass(got) and not isinstance(got, type) else got
+            out[str(getattr(tap, "watcher", type(tap).__name__))] = got
+    return out
 
 
 # ---------------------------------------------------------------- runs in a worker

@@ -192,6 +192,9 @@ class LiveView:
             live.push(t, values)
     """
 
+    watcher = "live"
+    """Its name in ``summary.json``'s ``watchers``."""
+
     def __init__(self, settings: LiveSettings | None = None) -> None:
         self.settings = settings if settings is not None else LiveSettings()
         self._cap = cap = self.settings.buffer

@@ -54,6 +54,9 @@ class RosTap:
         Naming ``--ros`` if rosbags (the ``ros`` extra) is missing.
     """
 
+    watcher = "ros"
+    """Its name in ``summary.json``'s ``watchers``."""
+
     def __init__(self, settings: RosSettings, robots: Iterable[str] = ROBOTS) -> None:
         warm_up("--ros")
         self.settings = settings
