@@ -3,7 +3,8 @@
 
 Cases: ``ch2-autotune-sim`` on three plants ((k_e, b_e) = (0.7, 0), (2.1, 0.004), (0.3, 0.001)) x
 seeds 0-7 (the campaign file ``campaigns/ch2-tuner-reliability.toml``), and ``ch2-autotune-hw``
-seeds 0-3. The scenario's own tuner (``bilateral``) runs as two
+seeds 0-3 (the calibrated hardware-like plant; ``--grid hw-benign``: ``ch2-autotune-hw-benign``).
+The scenario's own tuner (``bilateral``) runs as two
 campaigns through the campaign engine, with its shipped settings. For every case and every peer the
 objective is the same as the tuner's: weights ``phi`` are run from rest for
 ``tuning.trial_duration`` on the case's next operator draw and scored by (2.27) (capped at
@@ -28,7 +29,9 @@ the median of the first 3 evaluations), median validation and validation / achie
 of cases at or below 1e-4 and within 2x achievable, and the share of evaluations capped or aborted.
 The peers are in the ``bench`` extra.
 
-Run: ``bilateral bench tuner`` (about 15 minutes on 2 cores) or ``python benchmarks/bench_tuner.py``.
+Run: ``bilateral bench tuner`` (about 15 minutes on 2 cores) or ``python benchmarks/bench_tuner.py
+[--grid sim|hw|hw-benign]... [--no-peers] [--json PATH]`` (``--no-peers``: the scenario's tuner, the
+fixed reference and the grid only; ``--grid hw --no-peers`` takes about 3 minutes).
 """
 
 from __future__ import annotations
@@ -54,10 +57,20 @@ SLOW = True
 RELIABILITY = Path(__file__).resolve().parents[1] / "campaigns" / "ch2-tuner-reliability.toml"
 
 
-def grids() -> dict[str, Campaign]:
-    """The reliability grid: the campaign file's 24 simulation cases, and hardware-like seeds 0-3."""
-    hw = build_campaign("ch2-autotune-hw", fixed=[], grid={}, seeds=[0, 1, 2, 3], collect=["validation.metric"])
-    return {"sim": load_campaign(RELIABILITY), "hw": hw}
+GRIDS = ("sim", "hw", "hw-benign")
+
+
+def grids(only: tuple[str, ...] = ("sim", "hw")) -> dict[str, Campaign]:
+    """The reliability grid: the campaign file's 24 simulation cases (``sim``), seeds 0-3 of the
+    calibrated hardware-like plant (``hw``) and, by name only, of the benign one (``hw-benign``)."""
+    out: dict[str, Campaign] = {}
+    for name in only:
+        if name == "sim":
+            out[name] = load_campaign(RELIABILITY)
+        else:
+            scenario = "ch2-autotune-hw" if name == "hw" else "ch2-autotune-hw-benign"
+            out[name] = build_campaign(scenario, fixed=[], grid={}, seeds=(0, 1, 2, 3), collect=["validation.metric"])
+    return out
 
 
 LOG_LOW = np.log10([1.0, 1e-3, 1.0, 1.0, 1.0])  # the bounds (2.28) on a log scale (zero lower bounds raised)
@@ -159,21 +172,38 @@ PEERS = {
 }
 
 
+def in_bounds(phi: np.ndarray) -> bool:
+    """Whether weights with the ratios of ``phi`` lie inside (2.28): ``Q_i / min(R) <= Q_high,i``."""
+    return bool(np.all(phi[:3] / min(phi[3], phi[4]) <= np.array([1e4, 10.0, 1e4]) * (1 + 1e-12)))
+
+
 def achievable(on_draw: Any) -> dict[str, Any]:
     """The best of the fixed grid (``ch2.tuning.weight_grid``) on a case's validation draws
-    (``on_draw``, :meth:`Case.validator`), screened on the first."""
+    (``on_draw``, :meth:`Case.validator`), screened on the first; ``in_bounds``: the same over the
+    grid's weights whose ratios (2.28) reaches (66 of 81: ``R_2 / R_1 = 0.1`` with ``Q_i / R_1 = 1e4``
+    has ``Q_i / R_2 = 1e5``)."""
     grid = weight_grid()
     first = sorted((on_draw(phi, 0), i, phi) for i, phi in enumerate(grid))
-    best = min((0.5 * (m + on_draw(phi, 1)), i, phi) for m, i, phi in first[:3])
-    return {"metric": best[0], "phi": best[2].tolist(), "n_weights": len(grid)}
+    second: dict[int, float] = {}
+
+    def best_of(rows: list[Any]) -> tuple[float, int, np.ndarray]:
+        for _, i, phi in rows[:3]:
+            if i not in second:
+                second[i] = on_draw(phi, 1)
+        return min((0.5 * (m + second[i]), i, phi) for m, i, phi in rows[:3])
+
+    best, inside = best_of(first), best_of([r for r in first if in_bounds(r[2])])
+    return {"metric": best[0], "phi": best[2].tolist(), "n_weights": len(grid),
+            "in_bounds": {"metric": inside[0], "phi": inside[2].tolist(),
+                          "n_weights": sum(in_bounds(phi) for phi in grid)}}  # fmt: skip
 
 
-def peers_case(scenario: str, overrides: list[str], seed: int) -> dict[str, Any]:
-    """Every peer, the fixed reference and the achievable grid on one case."""
+def peers_case(scenario: str, overrides: list[str], seed: int, peers: tuple[str, ...] = tuple(PEERS)) -> dict[str, Any]:
+    """Every peer (or those named), the fixed reference and the achievable grid on one case."""
     case = Case(scenario, overrides, seed)
     cap = case.sc.tuning.metric_cap
     out: dict[str, Any] = {"scenario": scenario, "overrides": overrides, "seed": seed}
-    for name, method in PEERS.items():
+    for name, method in ((n, PEERS[n]) for n in peers):
         seen: list[float] = []
         evaluate, validate = case.session()
 
@@ -207,10 +237,10 @@ def tuner_campaign(campaign: Campaign, out: Path) -> list[dict[str, Any]]:
     return rows
 
 
-def summarise(cases: list[dict[str, Any]]) -> dict[str, Any]:
+def summarise(cases: list[dict[str, Any]], peers: tuple[str, ...] = tuple(PEERS)) -> dict[str, Any]:
     out = {}
     ach = np.array([c["achievable"]["metric"] for c in cases])
-    for name in ["bilateral", *PEERS, "reference"]:
+    for name in ["bilateral", *peers, "reference"]:
         v = np.array([c[name]["validation"] for c in cases])
         res = {
             "median_validation": float(np.median(v)),
@@ -226,7 +256,10 @@ def summarise(cases: list[dict[str, Any]]) -> dict[str, Any]:
             res["capped_share"] = sum(c[name]["n_capped"] for c in cases) / n_eval
             res["capped_or_aborted_share"] = sum(c[name]["n_capped"] + c[name]["n_aborted"] for c in cases) / n_eval
         out[name] = res
-    out["achievable"] = {"median": float(np.median(ach))}
+    inside = np.array([c["achievable"]["in_bounds"]["metric"] for c in cases])
+    v = np.array([c["bilateral"]["validation"] for c in cases])
+    out["bilateral"]["share_within_2x_achievable_in_bounds"] = float(np.mean(v <= 2.0 * inside))
+    out["achievable"] = {"median": float(np.median(ach)), "median_in_bounds": float(np.median(inside))}
     return out
 
 
@@ -254,17 +287,20 @@ def table(methods: dict[str, dict[str, Any]], n_cases: dict[str, int]) -> dict[s
     return {"title": "tuner reliability (validation from rest on two draws)", "columns": cols, "rows": rows}
 
 
-def run(jobs: int = 2) -> dict[str, Any]:
+def run(jobs: int = 2, only: tuple[str, ...] = ("sim", "hw"), peers: tuple[str, ...] = tuple(PEERS)) -> dict[str, Any]:
+    """The grids ``only`` (of :data:`GRIDS`), with the peers ``peers`` (none: the tuner, the fixed
+    reference and the achievable grid only)."""
     t0 = time.perf_counter()
     cases: dict[str, list[dict[str, Any]]] = {}
     with tempfile.TemporaryDirectory() as tmp:
-        for grid, campaign in grids().items():
+        for grid, campaign in grids(only).items():
             tuned = tuner_campaign(campaign, Path(tmp) / grid)
-            points = [(campaign.scenario, r["overrides"], r["seed"]) for r in tuned]
-            peers = Parallel(n_jobs=jobs)(delayed(peers_case)(*p) for p in points)
-            cases[grid] = [{**p, "bilateral": t} for p, t in zip(peers, tuned, strict=True)]
-    methods = {grid: summarise(c) for grid, c in cases.items()}
-    methods["all"] = summarise(cases["sim"] + cases["hw"])
+            points = [(campaign.scenario, r["overrides"], r["seed"], peers) for r in tuned]
+            done = Parallel(n_jobs=jobs)(delayed(peers_case)(*p) for p in points)
+            cases[grid] = [{**p, "bilateral": t} for p, t in zip(done, tuned, strict=True)]
+    methods = {grid: summarise(c, peers) for grid, c in cases.items()}
+    if len(cases) > 1:
+        methods["all"] = summarise([c for g in cases.values() for c in g], peers)
     return {
         "name": "tuner",
         "machine": machine_info(),
@@ -277,4 +313,14 @@ def run(jobs: int = 2) -> dict[str, Any]:
 
 
 if __name__ == "__main__":
-    print(json.dumps(run()["methods"], indent=2))
+    import argparse
+
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--grid", action="append", choices=GRIDS, help="grids to run (default: sim and hw)")
+    parser.add_argument("--no-peers", action="store_true", help="the scenario's tuner and the grid only")
+    parser.add_argument("--json", help="write the whole record here")
+    args = parser.parse_args()
+    record = run(only=tuple(args.grid or ("sim", "hw")), peers=() if args.no_peers else tuple(PEERS))
+    if args.json:
+        Path(args.json).write_text(json.dumps(record, indent=1))
+    print(json.dumps(record["methods"], indent=2))

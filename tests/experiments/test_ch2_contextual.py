@@ -1,5 +1,6 @@
 """ch2-contextual: the context keys are checked; each environment's trials run on that
-environment; the zero-shot answer and the baseline are validated on the same draws."""
+environment; the zero-shot answer and the baseline are validated on the same draws; the summary
+holds the fixed reference (the middle of (2.28)) as every chapter-2 tuning summary does."""
 
 import numpy as np
 import pytest
@@ -46,3 +47,8 @@ def test_trials_run_in_their_environment_and_the_baseline_on_the_same_draws():
     assert abs(measured[0] / 0.3 - 1.0) <= 0.1 and measured[1] / measured[0] == pytest.approx(2.0 / 0.3, rel=1e-9)
     h_test, h_base = r.trajectories["test0_0"]["f_h"], r.trajectories["baseline0_0"]["f_h"]
     np.testing.assert_array_equal(h_test, h_base)
+    # the fixed reference of every chapter-2 tuning summary: the middle of (2.28)
+    ref = s["reference"]["middle_of_box"]
+    tuning = s["scenario"]["tuning"]
+    np.testing.assert_allclose(ref["phi"], (np.array(tuning["bounds_low"]) + np.array(tuning["bounds_high"])) / 2)
+    assert np.isfinite(ref["metric"]) and np.isfinite(s["reference"]["middle_of_box_nominal"]["metric"])

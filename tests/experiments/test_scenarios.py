@@ -55,6 +55,10 @@ def test_shipped_scenario_runs_briefly(name, tmp_path):
     json.dumps(s, default=str)
     if "trials" in s:
         assert len(s["trials"]) == 4 and np.isfinite(s["validation"]["metric"])
+    if kind == "ch2-autotune":  # the box searched and the fixed reference, in every tuning summary
+        assert s["search_space"]["box"] in ("thesis", "wide")
+        assert np.isfinite(s["reference"]["middle_of_box"]["metric"])
+        assert np.isfinite(s["reference"]["middle_of_box_nominal"]["metric"])
 
 
 @pytest.mark.parametrize(

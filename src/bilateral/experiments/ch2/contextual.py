@@ -11,21 +11,31 @@ of ``ch2-mpc`` on the same environment, seed and operator draws.
 
 The controller's model and the simulated truth both take the environment's ``k_e`` (the model of
 a known environment; what changes with it is which weights serve best).
+
+The trained surrogate is kept (:class:`~bilateral.learning.contextual.ContextualModel`): written to
+``contextual_model.json`` in the run's folder, and, with ``tuning.model_file`` set, read from that
+file instead of training (no trial then; the test answers come from the file's surrogate). A file
+trained on another search box than the scenario's (other weight bounds, warp or search) is refused.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field, replace
+from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from bilateral.errors import ConfigError
-from bilateral.experiments.ch2.mpc import Ch2Scenario, Ch2Setup, build, run_trial
+from bilateral.errors import ConfigError, InputError
+from bilateral.experiments.ch2.mpc import Ch2Scenario, Ch2Setup, build, references, run_trial
+from bilateral.experiments.ch2.tuning import TuningSection
 from bilateral.experiments.driver import RunContext
-from bilateral.learning.contextual import ContextualOptimizer
+from bilateral.learning.contextual import ContextualModel, ContextualOptimizer
 from bilateral.learning.space import SearchSpace
+
+MODEL_FILE = "contextual_model.json"
+"""Name of the trained surrogate in a run's folder."""
 
 
 @dataclass(frozen=True)
@@ -54,10 +64,44 @@ class ContextSection:
 
 
 @dataclass(frozen=True)
+class ContextTuningSection(TuningSection):
+    """The tuner's section with the file of a trained surrogate: ``model_file`` (empty: train)."""
+
+    model_file: str = ""
+
+
+@dataclass(frozen=True)
 class Ch2ContextScenario(Ch2Scenario):
     """A chapter-2 scenario with training and test environments."""
 
+    tuning: ContextTuningSection = field(default_factory=ContextTuningSection)
     context: ContextSection = field(default_factory=ContextSection)
+
+
+def model_meta(tun: TuningSection) -> dict[str, Any]:
+    """What a saved surrogate records of the search it was trained on (checked when loaded)."""
+    return {"bounds_low": list(tun.bounds_low), "bounds_high": list(tun.bounds_high), "search": tun.search,
+            "warp": list(tun.warp), "log_resolution": tun.log_resolution}  # fmt: skip
+
+
+def load_model(sc: Ch2ContextScenario) -> ContextualModel:
+    """The surrogate of ``tuning.model_file``, refused (naming the key) if it does not exist or was
+    trained on another search (weight bounds, search, warp) than the scenario's."""
+    tun = sc.tuning
+    model = ContextualModel.load(tun.model_file, "tuning.model_file", tun.space())
+    theirs, ours = model.meta, model_meta(tun)
+    for key, value in ours.items():
+        if key in theirs and theirs[key] != value:
+            raise InputError("tuning.model_file", f"{tun.model_file!r} was trained with tuning.{key} = "
+                             f"{theirs[key]!r}, this scenario has {value!r}")  # fmt: skip
+    return model
+
+
+def keep_model(ctx: RunContext, model: ContextualModel) -> None:
+    """The trained surrogate into the run's folder (``model_file`` in the summary) and the extras."""
+    ctx.extras["contextual_model"] = model
+    if ctx.out_dir is not None:
+        ctx.summary["model_file"] = str(model.save(Path(ctx.out_dir) / MODEL_FILE))
 
 
 def environment(sc: Ch2ContextScenario, k_e: float) -> Ch2Setup:
@@ -78,15 +122,19 @@ def validated(ctx: RunContext, sc: Ch2ContextScenario, k_e: float, phi: np.ndarr
     ]
 
 
-def run_contextual(sc: Ch2ContextScenario, ctx: RunContext) -> None:
-    """Tune across the training environments, then answer for each test environment unseen."""
-    tun, cx = sc.tuning, sc.context
+def optimizer(sc: Ch2ContextScenario, contexts: SearchSpace) -> ContextualOptimizer:
+    """The contextual tuner of the scenario (its own random stream from the seed)."""
+    tun = sc.tuning
     if tun.transfer != "none":
         raise ConfigError("tuning.transfer", "the contextual tuner has no model prior (set it to 'none')")
-    n_total = len(cx.train_k_e) * tun.n_trials
+    n_total = len(sc.context.train_k_e) * tun.n_trials
     rng = np.random.default_rng(np.random.SeedSequence([sc.seed, 6]))
-    bo = ContextualOptimizer(tun.space(), cx.space(), replace(tun, n_trials=n_total), rng)
-    ctx.reporter.start(n_total + 2 * len(cx.test_k_e), "contextual tuning")
+    return ContextualOptimizer(tun.space(), contexts, replace(tun, n_trials=n_total), rng)
+
+
+def train(ctx: RunContext, sc: Ch2ContextScenario, bo: ContextualOptimizer) -> list[dict[str, Any]]:
+    """``tuning.n_trials`` trials in each training environment in turn, told to ``bo``."""
+    tun, cx = sc.tuning, sc.context
     train: list[dict[str, Any]] = []
     for j, k in enumerate(cx.train_k_e):
         setup, trials = environment(sc, k), []
@@ -99,10 +147,22 @@ def run_contextual(sc: Ch2ContextScenario, ctx: RunContext) -> None:
             trials.append({"index": i, "phi": phi.tolist(), "metric": res.metric, "capped": capped})
             ctx.reporter.advance(f"k_e {k:g}: trial {i + 1}/{tun.n_trials}", metric=res.metric)
         train.append({"k_e": k, "trials": trials, "best_metric": min(t["metric"] for t in trials)})
+    return train
+
+
+def run_contextual(sc: Ch2ContextScenario, ctx: RunContext) -> None:
+    """Tune across the training environments (or load a trained surrogate), then answer for each
+    test environment unseen."""
+    tun, cx = sc.tuning, sc.context
+    model = load_model(sc) if tun.model_file else None
+    bo = optimizer(sc, cx.space())
+    n_train = 0 if model else len(cx.train_k_e) * tun.n_trials
+    ctx.reporter.start(n_train + 2 * len(cx.test_k_e), "contextual tuning")
+    train_log = [] if model else train(ctx, sc, bo)
     baseline = np.array(cx.baseline_Q + cx.baseline_R, dtype=float)
     test = []
     for j, k in enumerate(cx.test_k_e):
-        x, predicted = bo.propose([k])
+        x, predicted = model.propose([k]) if model else bo.propose([k])
         phi = tun.weights(x)
         metrics = validated(ctx, sc, k, phi, f"test{j}")
         base = validated(ctx, sc, k, baseline, f"baseline{j}")
@@ -110,5 +170,7 @@ def run_contextual(sc: Ch2ContextScenario, ctx: RunContext) -> None:
         test.append({"k_e": k, "phi": phi.tolist(), "predicted_metric": predicted, "metric": float(np.mean(metrics)),
                      "metrics": metrics, "baseline_metric": float(np.mean(base)), "baseline_metrics": base,
                      "ratio_to_baseline": float(np.mean(metrics) / np.mean(base))})  # fmt: skip
-    ctx.summary.update({"train": train, "test": test, "baseline_phi": baseline.tolist(),
-                        "n_capped_trials": int(sum(t["capped"] for e in train for t in e["trials"]))})  # fmt: skip
+    ctx.summary.update({"train": train_log, "test": test, "baseline_phi": baseline.tolist(),
+                        "n_capped_trials": int(sum(t["capped"] for e in train_log for t in e["trials"]))})  # fmt: skip
+    ctx.summary["reference"] = references(ctx, sc)  # the middle of (2.28) on the plant's own k_e
+    keep_model(ctx, model or ContextualModel.from_optimizer(bo, model_meta(tun)))

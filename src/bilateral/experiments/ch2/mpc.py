@@ -34,6 +34,7 @@ from bilateral.control.transparency import (
     input_box,
 )
 from bilateral.errors import ConfigError
+from bilateral.experiments.ch2.plant import PARAM_NAMES, TruthSection, build_truth, true_parameters
 from bilateral.experiments.ch2.tuning import TuningSection
 from bilateral.experiments.config import ScenarioBase
 from bilateral.experiments.driver import RunContext
@@ -42,57 +43,13 @@ from bilateral.learning.bo import BayesianOptimizer
 from bilateral.models.teleop1dof import LinearTeleopModel, TeleopParams
 from bilateral.sim.metrics import moving_window_metric, transparency_metric
 from bilateral.sim.simulator import Recorder, Trajectory
-from bilateral.sim.teleop import Friction, SensorModel, TeleopSystem1DoF
+from bilateral.sim.teleop import TeleopSystem1DoF
 from bilateral.validation import check_integer_multiple, check_positive
 from bilateral.world.operator import CsvForceProfile, FilteredStepForce, ForceProfile, SinusoidalLikeForce
-
-PARAM_NAMES = ("m_l", "b_l", "m_f", "b_f", "k_e", "b_e")
-
 
 # ====================================================================== schema
 TABLE_2_1 = {"m_l": 0.00092, "b_l": 0.0032, "m_f": 0.00092, "b_f": 0.0032, "k_e": 0.7, "b_e": 0.0}
 """Identified parameters of table 2.1, joint-space units (kg m^2, Nm s/rad, Nm/rad)."""
-
-
-@dataclass(frozen=True)
-class TruthSection:
-    """How the simulated plant differs from the model.
-
-    ``param_error``: each true parameter is the nominal one times ``1 + U(-e, e)``,
-    drawn from the seed. ``friction_l`` and ``friction_f`` are the unmodelled
-    friction of each robot (:class:`~bilateral.sim.teleop.Friction`). ``encoder_counts`` per motor turn through ``gear_ratio`` sets the
-    joint-angle resolution ``2 pi / (counts * ratio)`` [rad] (0: ideal sensing);
-    ``position_resolution`` [m or rad] sets it directly instead.
-    """
-
-    dt: float = 0.0002
-    param_error: float = 0.0
-    friction_l: Friction = field(default_factory=Friction)
-    friction_f: Friction = field(default_factory=Friction)
-    encoder_counts: int = 0
-    gear_ratio: float = 1.0
-    position_resolution: float = 0.0
-    velocity_cutoff_hz: float = 100.0
-    force_noise_std: float = 0.0
-    input_limit: float = math.inf
-
-    def __post_init__(self) -> None:
-        check_positive("truth.dt", self.dt)
-        if not 0.0 <= self.param_error < 1.0:
-            raise ConfigError("truth.param_error", f"must lie in [0, 1), got {self.param_error}")
-        for n in ("position_resolution", "force_noise_std"):
-            check_positive(f"truth.{n}", getattr(self, n), allow_zero=True)
-        if self.encoder_counts < 0:
-            raise ConfigError("truth.encoder_counts", "must be >= 0")
-        check_positive("truth.gear_ratio", self.gear_ratio)
-        check_positive("truth.velocity_cutoff_hz", self.velocity_cutoff_hz)
-        if not self.input_limit > 0:
-            raise ConfigError("truth.input_limit", "must be > 0 (inf: no saturation)")
-
-    def resolution(self) -> float:
-        if self.encoder_counts > 0:
-            return 2.0 * math.pi / (self.encoder_counts * self.gear_ratio)
-        return self.position_resolution
 
 
 @dataclass(frozen=True)
@@ -234,12 +191,8 @@ def build(sc: Ch2Scenario) -> Ch2Setup:
     rng_truth, rng_sensor, rng_operator, rng_bo = (np.random.default_rng(s) for s in ss.spawn(4))
     nominal = sc.plant
     model = LinearTeleopModel.from_params(nominal, sc.mpc.Ts, sc.mpc.discretization)
-    e = sc.truth.param_error
-    factors = {n: 1.0 + float(rng_truth.uniform(-e, e)) for n in PARAM_NAMES} if e > 0 else {}
-    true_params = nominal.scaled(factors)
-    t = sc.truth
-    sensors = SensorModel(sc.mpc.Ts, rng_sensor, t.resolution(), t.velocity_cutoff_hz, t.force_noise_std)
-    system = TeleopSystem1DoF(true_params, sc.mpc.Ts, t.dt, sensors, t.friction_l, t.friction_f, t.input_limit)
+    true_params = true_parameters(sc.truth, nominal, rng_truth)
+    system = build_truth(sc.truth, true_params, sc.mpc.Ts, rng_sensor)
     controller = TransparencyMPC(
         model, sc.mpc.Q, sc.mpc.R, sc.mpc.P, constraints=build_constraints(sc.mpc, nominal), settings=sc.mpc
     )
@@ -378,7 +331,7 @@ def run_autotune(sc: Ch2Scenario, ctx: RunContext) -> None:
         ctx.summary["prior"] = transfer_prior(ctx, sc, bo)
     wall0 = time.perf_counter()
     trials: list[dict[str, Any]] = []
-    ctx.summary["trials"] = trials
+    ctx.summary.update({"search_space": tun.describe_space(), "trials": trials})
     ctx.reporter.start(tun.n_trials + tun.validation_draws, "tuning")
     for i in range(tun.n_trials):
         x = bo.ask()
@@ -427,14 +380,67 @@ def run_autotune(sc: Ch2Scenario, ctx: RunContext) -> None:
             **closed_loop_statistics(list(ctx.trajectories.values()), sc.mpc.u_max),
         }
     )
+    ctx.summary["reference"] = references(ctx, sc)
+
+
+def references(ctx: RunContext, sc: Ch2Scenario) -> dict[str, Any]:
+    """The fixed references of a tuning summary: the middle of (2.28) on the scenario's plant
+    (``middle_of_box``) and on the nominal one (``middle_of_box_nominal``), by :func:`reference_metric`."""
+    mid, nominal = middle_of_box(sc.tuning), nominal_scenario(sc)
+    ref = reference_metric(ctx, sc, mid)
+    return {
+        "middle_of_box": ref,
+        "middle_of_box_nominal": ref if nominal == sc else reference_metric(ctx, nominal, mid),
+    }
+
+
+def nominal_scenario(sc: Ch2Scenario, sensors: bool = False) -> Ch2Scenario:
+    """``sc`` with the controller's own nominal model as the truth: no parameter error, no friction,
+    no load-cell noise or offset, the motors' saturation kept. ``sensors``: seen through the loop as
+    designed, the scenario's encoder, velocity filter and measurement delay (known before any trial
+    on the device); otherwise ideal sensors and no delay (the ideal plant)."""
+    t = sc.truth
+    ideal = TruthSection(dt=t.dt, input_limit=t.input_limit)
+    if sensors:
+        ideal = replace(ideal, encoder_counts=t.encoder_counts, gear_ratio=t.gear_ratio,
+                        position_resolution=t.position_resolution, velocity_cutoff_hz=t.velocity_cutoff_hz,
+                        delay=t.delay)  # fmt: skip
+    return replace(sc, truth=ideal)
+
+
+REFERENCE_DRAWS = 2
+"""Operator draws of :func:`reference_metric` (the seed's first ones)."""
+
+
+def middle_of_box(tun: TuningSection) -> np.ndarray:
+    """The weights ``(5,)`` in the middle of the bounds (2.28), ``(low + high) / 2``."""
+    return 0.5 * (np.array(tun.bounds_low) + np.array(tun.bounds_high))
+
+
+def reference_metric(ctx: RunContext, sc: Ch2Scenario, phi: np.ndarray) -> dict[str, Any]:
+    """A fixed reference for a tuning run: ``phi`` on a fresh set-up of the same scenario and seed
+    (the same plant, the seed's first :data:`REFERENCE_DRAWS` operator draws and sensor noise), each
+    draw from rest, ``tuning.transient`` s unscored, then ``tuning.trial_duration`` s scored by (2.27),
+    whatever the tuner's protocol: it compares plants and protocols, not tuners (``middle_of_box``
+    on the scenario's plant, ``middle_of_box_nominal`` on :func:`nominal_scenario`'s)."""
+    ref = replace(sc, tuning=replace(sc.tuning, between_trials="transient"))
+    setup, scratch = build(ref), RunContext(ctx.experiment, ref, None, NullReporter(), False)
+    metrics = []
+    for _ in range(REFERENCE_DRAWS):
+        setup.system.reset()
+        res = run_trial(scratch, setup, phi, ref.tuning.trial_duration, ref.tuning.transient, name="reference")
+        metrics.append(res.metric)
+        scratch.trajectories.clear()
+    return {"phi": phi.tolist(), "metric": float(np.mean(metrics)), "metrics": metrics}
 
 
 def transfer_prior(ctx: RunContext, sc: Ch2Scenario, bo: BayesianOptimizer) -> dict[str, Any]:
     """``tuning.transfer = "model"``: ``tuning.prior_evaluations`` trials (a Latin hypercube design)
-    on the controller's own nominal model (ideal sensors, no friction, no parameter error), whose GP
-    becomes the tuner's prior mean; its best distinct points are the initial design."""
+    on the controller's own nominal model seen through the designed loop (:func:`nominal_scenario`
+    with ``sensors``: the encoder, velocity filter and delay; no friction, no parameter error), whose
+    GP becomes the tuner's prior mean; its best distinct points are the initial design."""
     tun, t0 = sc.tuning, time.perf_counter()
-    nominal = replace(sc, truth=TruthSection(dt=sc.truth.dt, input_limit=sc.truth.input_limit))
+    nominal = nominal_scenario(sc, sensors=True)
     setup, scratch = build(nominal), RunContext(ctx.experiment, nominal, None, NullReporter(), False)
     setup.system.reset()
     U = scipy.stats.qmc.LatinHypercube(bo.space.dim, seed=setup.rng_bo).random(tun.prior_evaluations)

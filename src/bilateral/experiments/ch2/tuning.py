@@ -21,7 +21,11 @@ from bilateral.validation import check_positive
 @dataclass(frozen=True)
 class TuningSection(BOSettings):
     """The BO tuner's :class:`~bilateral.learning.bo.BOSettings` (2.23)-(2.26), its search box (2.28)
-    and the trial protocol of section 2.3.1."""
+    and the trial protocol of section 2.3.1.
+
+    ``search = "ratios"`` searches the scale-free ratios of the weights, in the ratios that (2.28)
+    can reach (``box = "thesis"``) or in the wider box of one ratio at a time (``"wide"``,
+    :class:`~bilateral.learning.space.RatioSpace`)."""
 
     bounds_low: tuple[float, float, float, float, float] = (0.0, 0.0, 0.0, 1.0, 1.0)
     bounds_high: tuple[float, float, float, float, float] = (1e4, 10.0, 1e4, 1e3, 1e3)
@@ -31,6 +35,7 @@ class TuningSection(BOSettings):
     transient: float = 1.5
     between_trials: Literal["transient", "reset"] = "transient"
     search: Literal["weights", "ratios"] = "weights"
+    box: Literal["thesis", "wide"] = "thesis"
     validation_draws: int = 1
     abort_metric: float = math.inf
     metric_cap: float = 10.0
@@ -43,6 +48,8 @@ class TuningSection(BOSettings):
     def __post_init__(self) -> None:
         super().__post_init__()
         SearchSpace(np.array(self.bounds_low), np.array(self.bounds_high), self.warp, self.log_resolution)
+        if self.box == "wide" and self.search != "ratios":
+            raise ConfigError("tuning.box", "'wide' is a box of the ratios: it needs search = 'ratios'")
         self.space()
         if not self.abort_metric > 0.0:  # inf: no abort
             raise ConfigError("tuning.abort_metric", f"must be > 0 (inf: off), got {self.abort_metric}")
@@ -68,8 +75,16 @@ class TuningSection(BOSettings):
         return SearchSpace(np.array(self.bounds_low), np.array(self.bounds_high), self.warp, self.log_resolution)
 
     def ratio_space(self) -> RatioSpace:
+        """The ratios of the weights in the box ``box`` (:class:`~bilateral.learning.space.RatioSpace`)."""
         with under("tuning."):
-            return RatioSpace(np.array(self.bounds_low), np.array(self.bounds_high), self.log_resolution)
+            return RatioSpace(np.array(self.bounds_low), np.array(self.bounds_high), self.log_resolution, self.box)
+
+    def describe_space(self) -> dict[str, object]:
+        """The box searched, as plain data for a run's summary (``search_space``)."""
+        if self.search == "ratios":
+            return self.ratio_space().describe()
+        return {"search": "weights", "box": "thesis", "coordinates": ["Q_1", "Q_2", "Q_3", "R_1", "R_2"],
+                "low": list(self.bounds_low), "high": list(self.bounds_high), "warp": list(self.space().warp)}  # fmt: skip
 
     def weights(self, x: np.ndarray) -> np.ndarray:
         """The MPC weights ``(Q_1, Q_2, Q_3, R_1, R_2)`` of a point ``x`` of :meth:`space`."""
