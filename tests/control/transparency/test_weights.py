@@ -12,8 +12,8 @@ Mutations caught:
 * ``weights-unchecked``: a weight is not checked before the build (a bad matrix would surface at a
   later step, or never): the validation test;
 * ``weights-reset``: ``set_weights`` resets the controller (the fallback plan lost mid-run): the plan test;
-* ``weights-model-ignored``: a new prediction model set before ``set_weights`` is not condensed: the
-  model test.
+* ``weights-model-ignored``: a new prediction model handed to ``set_weights`` is not condensed (or
+  one of another period accepted): the model test.
 """
 
 import threading
@@ -168,18 +168,23 @@ def test_a_change_of_weights_keeps_the_plan_for_the_fallback(model):
 
 
 def test_a_new_prediction_model_is_condensed_with_the_weights(model, table21, rng):
-    """The online contextual stage sets ``mpc.model`` (the estimated environment) before ``set_weights``."""
+    """The online contextual stage hands the estimated environment's model with the weights
+    (``set_weights(Q, R, model=...)``); a model of other sizes or period is refused naming ``model``."""
     from dataclasses import replace
 
     mpc = TransparencyMPC(model, *WEIGHTS[0], constraints=CONS, settings=MPCSettings(N=10))
     stiff = LinearTeleopModel.from_params(replace(table21, k_e=3.0 * table21.k_e), model.Ts, "zoh")
-    mpc.model = stiff
-    mpc.set_weights(*WEIGHTS[1])
+    mpc.set_weights(*WEIGHTS[1], model=stiff)
     x = states(rng, 1)[0]
     u = mpc.step(x)
-    assert mpc.problem.model is stiff
+    assert mpc.problem.model is stiff and mpc.model is stiff
     np.testing.assert_allclose(u, reference(stiff, *WEIGHTS[1], x), atol=1e-9)
     assert np.max(np.abs(reference(model, *WEIGHTS[1], x) - u)) > 1e-6  # the model made a difference
+    slower = LinearTeleopModel.from_params(table21, 2 * model.Ts, "zoh")
+    for bad in (slower, "stiff"):
+        with pytest.raises(InputError, match="^model"):
+            mpc.set_weights(*WEIGHTS[2], model=bad)
+    assert mpc.model is stiff and mpc._swap.pending is None
 
 
 def test_the_deterministic_mode_repeats_itself(model, rng):

@@ -311,8 +311,7 @@ class ContextualMPC:
         k, b = float(self.theta[0]), float(self.theta[1])
         model = self.model_of(k, b)
         self.problems.append(PreparedProblem(self.n_steps, self.u.copy(), np.asarray(Q), np.asarray(R), k, b, model))
-        self.mpc.model = model  # the new problem is condensed with this model
-        self.mpc.set_weights(Q, R)
+        self.mpc.set_weights(Q, R, model=model)  # the new problem is condensed with this model
         self._last_update = self.n_steps
 
 

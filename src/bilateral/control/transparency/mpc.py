@@ -294,8 +294,9 @@ class TransparencyMPC:
             problem.backend.solve(*self._vectors(qp, prime))
         return problem
 
-    def set_weights(self, Q: object, R: object, P: object | None = None) -> int:
-        """Change the cost weights (2.13): checked here, swapped in at the next step boundary.
+    def set_weights(self, Q: object, R: object, P: object | None = None, model: LinearTeleopModel | None = None) -> int:
+        """Change the cost weights (2.13), and the prediction model (2.9) with ``model``: checked
+        here, swapped in at the next step boundary.
 
         Thread-safe: call it from the loop's thread between steps or from another thread while a
         step runs. The new cost and its solver are prepared as ``settings.rebuild`` says (see the
@@ -311,6 +312,10 @@ class TransparencyMPC:
             Weight on ``u``, positive definite; a 1-D array is a diagonal.
         P : (3, 3) or (3,) array, optional
             Terminal weight on ``z_N``, positive semi-definite; default 0.
+        model : LinearTeleopModel, optional
+            The new problem's prediction model (an estimated environment, 5.2.1), with the
+            current model's sizes and period; default: the current one. :attr:`model` names the
+            latest model asked for from this call on.
 
         Returns
         -------
@@ -321,8 +326,18 @@ class TransparencyMPC:
         ------
         ShapeError, NonFiniteError, NotPSDError
             Naming ``Q``, ``R`` or ``P``; the weights in use are kept.
+        InputError
+            Naming ``model``: not a model of this controller's sizes and period.
         """
         weights = self._checked(Q, R, P)
+        if model is not None:
+            old = self.model
+            if not isinstance(model, LinearTeleopModel) or (model.n_x, model.n_u, model.n_z, model.Ts) != (
+                old.n_x, old.n_u, old.n_z, old.Ts,
+            ):  # fmt: skip
+                raise InputError("model", f"a LinearTeleopModel with n_x={old.n_x}, n_u={old.n_u}, n_z={old.n_z}, "
+                                          f"Ts={old.Ts}, got {model!r}")  # fmt: skip
+            self.model = model
         model, last = self.model, self._last_x
         prime = None if last is None or self.settings.rebuild == "sync" else last.copy()
         return self._swap.request(lambda pid: self._build(pid, model, weights, prime), self._k, spec=weights)
