@@ -7,6 +7,7 @@ import json
 import pytest
 
 from bilateral.campaigns import build_campaign, execute
+from bilateral.errors import ConfigError
 from bilateral.experiments import load_scenario, run_experiment
 
 SHORT = ["run.duration=0.3", "run.transient=0.1"]
@@ -93,3 +94,19 @@ def test_montecarlo_run_and_its_campaign_agree(tmp_path):
         assert row["collected"]["max_constraint_violation"] == mine["max_constraint_violation"]
         assert row["collected"]["n_fallback"] == mine["n_fallback"]
         assert row["collected"]["theta_true.0"] == mine["theta_true"][0]
+
+
+def test_a_collected_path_that_is_null_is_no_typo(tmp_path):
+    """ch3-sim2 has no position constraint: its ``max_constraint_violation`` is ``null``. Collecting
+    it (as the ch3 experiments do by default) finishes the campaign with ``None`` collected; a path
+    the summary does not have stops it, naming the path (catches a check that takes a null for a
+    typo, which stopped ``bilateral reproduce`` at its first ch3-sim2 seed, or one that lets typos through)."""
+    c = build_campaign(
+        "ch3-sim2", fixed=["duration=0.3"], seeds=(1, 2), collect=["max_constraint_violation", "n_fallback"]
+    )
+    run = execute(c, tmp_path / "ok", jobs=1, trajectories=False)
+    assert [r["exit_code"] for r in run.rows] == [0, 0]
+    assert all(r["collected"]["max_constraint_violation"] is None for r in run.rows)
+    typo = build_campaign("ch3-sim2", fixed=["duration=0.3"], seeds=(1,), collect=["max_constraint_violations"])
+    with pytest.raises(ConfigError, match="max_constraint_violations"):
+        execute(typo, tmp_path / "typo", jobs=1, trajectories=False)

@@ -60,25 +60,40 @@ class CampaignRun:
     interrupted: bool = False
 
 
-def lookup(summary: dict[str, Any], path: str) -> float | bool | None:
-    """The value at a dotted ``path`` of ``summary`` (list indices allowed), if it is a finite number
-    or a boolean; ``None`` otherwise. A key that holds dots itself (``first_0.5s``) is matched whole,
-    the longest such key first."""
+_ABSENT = object()
+
+
+def _at(summary: dict[str, Any], path: str) -> Any:
+    """What a dotted ``path`` of ``summary`` holds (list indices allowed; a key that holds dots
+    itself, ``first_0.5s``, is matched whole, the longest such key first), or ``_ABSENT``."""
     node: Any = summary
     rest = path
     while rest:
         if isinstance(node, dict):
             key = max((k for k in node if rest == k or rest.startswith(k + ".")), key=len, default=None)
             if key is None:
-                return None
+                return _ABSENT
         elif isinstance(node, list):
             key = rest.split(".", 1)[0]
             if not (key.lstrip("-").isdigit() and -len(node) <= int(key) < len(node)):
-                return None
+                return _ABSENT
         else:
-            return None
+            return _ABSENT
         node = node[key] if isinstance(node, dict) else node[int(key)]
         rest = rest[len(key) + 1 :]
+    return node
+
+
+def has_path(summary: dict[str, Any], path: str) -> bool:
+    """Whether ``summary`` has the dotted ``path`` at all (whatever it holds there: ``null`` too)."""
+    return _at(summary, path) is not _ABSENT
+
+
+def lookup(summary: dict[str, Any], path: str) -> float | bool | None:
+    """The value at a dotted ``path`` of ``summary`` (list indices allowed), if it is a finite number
+    or a boolean; ``None`` otherwise. A key that holds dots itself (``first_0.5s``) is matched whole,
+    the longest such key first."""
+    node = _at(summary, path)
     if isinstance(node, bool):
         return node
     if isinstance(node, (int, float)) and math.isfinite(node):

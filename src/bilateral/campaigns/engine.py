@@ -19,7 +19,7 @@ import time
 from pathlib import Path
 from typing import Any, Protocol
 
-from bilateral.campaigns.aggregate import CampaignRun, row_for, write_aggregate
+from bilateral.campaigns.aggregate import CampaignRun, has_path, row_for, write_aggregate
 from bilateral.campaigns.spec import Campaign
 from bilateral.errors import ConfigError
 from bilateral.experiments.driver import RunTask, execute_task, lost_result, warm_up
@@ -127,12 +127,13 @@ def execute(
             progress.advance(row)
             if not checked and row["exit_code"] == 0:  # the collected paths, on the first run that finished
                 checked = True
-                missing = [k for k in campaign.collect if row["collected"].get(k) is None]
+                summary = res.get("summary") or {}  # a path that is there but null (no constraint) is no typo
+                missing = [k for k in campaign.collect if not has_path(summary, k)]
                 if missing:
                     raise ConfigError(
                         f"--collect {missing[0]}",
-                        "the first finished run's summary has no number or boolean at this path; the campaign "
-                        "was stopped (finished runs are kept)",
+                        "the first finished run's summary has no such path; the campaign was stopped "
+                        "(finished runs are kept)",
                     )
     except KeyboardInterrupt:
         run.interrupted = True
