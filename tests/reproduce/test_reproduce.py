@@ -1,6 +1,6 @@
 """``bilateral reproduce``: every thesis value paired with ours, the report readable in a browser.
 
-The quick reproduction runs once for the module (about 20 s). Its report must hold, for every
+The quick reproduction of every experiment runs once for the module (about 30 s). Its report must hold, for every
 value of the thesis' data files, the thesis' value, ours (from the run, not a stored file) and a
 ratio or a check's verdict; every figure must load in a real browser (the system's Chromium
 driven by playwright-core; skipped, saying why, where node or Chromium is absent).
@@ -32,8 +32,7 @@ CHROMIUM = os.environ.get("BILATERAL_CHROMIUM", "/usr/bin/chromium")
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     out = tmp_path_factory.mktemp("reproduce") / "r"
-    res = CliRunner().invoke(main, ["reproduce", "--quick", "--out", str(out), "--only", "ch3-sim1", "--only",
-                                    "ch3-sim2", "--only", "ch4-maze"], catch_exceptions=False)  # fmt: skip
+    res = CliRunner().invoke(main, ["reproduce", "--quick", "--out", str(out)], catch_exceptions=False)
     assert res.exit_code == 0, res.output
     return out, json.loads((out / "report.json").read_text())
 
@@ -93,7 +92,10 @@ def test_the_html_report_opens_in_a_browser_with_every_figure(quick, browser_env
     assert r.returncode == 0, r.stderr[-2000:]
     seen = json.loads(r.stdout.strip().splitlines()[-1])
     assert seen["title"].startswith("Reproduction") and not seen["failed"]
-    assert len(seen["images"]) == 10 and all(i["complete"] and i["width"] > 0 for i in seen["images"]), seen
+    _, figures, _ = load_thesis()
+    n_figures = sum(1 for f in figures if f.experiment in report["experiments"])
+    assert n_figures >= 14  # chapters 2-4
+    assert len(seen["images"]) == n_figures and all(i["complete"] and i["width"] > 0 for i in seen["images"]), seen
     n_rows = {e: sum(1 for x in report["rows"] if x["experiment"] == e) for e in report["experiments"]}
     assert seen["tables"] == list(n_rows.values())
     assert shot.is_file() and shot.stat().st_size > 10_000
