@@ -456,3 +456,23 @@ def test_an_absent_peer_stays_peer_absent():
             lead.wait_for_peer(0.3)
     finally:
         lead.close()
+
+
+def test_silence_counts_from_the_start_of_the_run():
+    """A site whose start-up outlasts the peer timeout after the last message (the leader waits for
+    its first command) does not take the peer for silent at its first period: ``begin`` starts the
+    silence count; later silence counts as before (catches the silence counted from the start-up's
+    last message, which stopped a follower at t = 0 on a loaded machine)."""
+    f, lead = pair(free_port())
+    try:
+        lead.send(0.0, {"x": np.ones(1)})
+        assert drain(f, 0.3)
+        time.sleep(0.4)
+        assert f.silent_for() > 0.4
+        f.begin()
+        assert f.silent_for() < 0.1
+        time.sleep(0.3)
+        assert 0.3 <= f.silent_for() < 0.6
+    finally:
+        f.close()
+        lead.close()

@@ -126,7 +126,9 @@ def test_a_silent_leader_stops_the_follower_and_says_so(tmp_path):
     rest, ends the run as failed with the reason, and keeps what was recorded."""
     port = free_port()
     loaded = load_scenario("ch2-mpc", ["run.duration=3.0", "run.transient=0.0"])
-    settings = LinkSettings(session="s", peer_timeout_s=0.2, start_timeout_s=30.0)
+    # a timeout of 1 s: on a loaded machine this test's leader thread (no real-time priority) can be
+    # kept from a step for more than 0.2 s, which the follower would take for the silence under test
+    settings = LinkSettings(session="s", peer_timeout_s=1.0, start_timeout_s=30.0)
     lead_link = ZenohLink(LinkSettings(listen=(f"tcp/127.0.0.1:{port}",), session="s"), "leader", 0.002)
     site = LeaderSite(make_split("ch2-mpc", loaded.scenario, "leader"), lead_link, settings)
 
@@ -143,7 +145,7 @@ def test_a_silent_leader_stops_the_follower_and_says_so(tmp_path):
 
     th = threading.Thread(target=leader)
     th.start()
-    fol = LinkSettings(connect=(f"tcp/127.0.0.1:{port}",), session="s", peer_timeout_s=0.2)
+    fol = LinkSettings(connect=(f"tcp/127.0.0.1:{port}",), session="s", peer_timeout_s=1.0)
     outcome = run_follower_site(loaded, tmp_path, fol, LoopSettings(priority=0))
     th.join()
     assert site.started, f"the follower site never commanded the leader: {outcome.summary.get('error')}"

@@ -111,6 +111,7 @@ class ZenohLink:
         self.stopped = False
         self._newest = -1
         self.last_arrival_ns: int | None = None
+        self._begun_ns = 0  # when the run began (begin): silence counts from then at the earliest
         self.last_sent_wall_ns: int | None = None
         try:
             self.session = zenoh.open(settings.zenoh_config())
@@ -233,8 +234,12 @@ class ZenohLink:
 
     def begin(self) -> None:
         """The run starts now: what arrived until here (while the sites were starting up) is left out
-        of the counts and the latencies; refused messages stay counted."""
+        of the counts and the latencies; refused messages stay counted. The peer's silence counts
+        from here at the earliest: a site whose own start-up took longer than ``peer_timeout_s``
+        after the last message (its peer waiting for its first command) does not take that for
+        a silent peer."""
         self.receive(0.0)
+        self._begun_ns = time.time_ns()
         st = self.stats
         st.latency_us.clear()
         st.age_us.clear()
@@ -259,7 +264,8 @@ class ZenohLink:
         return time.perf_counter_ns() - age + int(self.settings.phase_offset_us * 1e3)
 
     def silent_for(self) -> float:
-        """Seconds since the last accepted message arrived (inf if none yet); refused ones do not count.
+        """Seconds since the last accepted message arrived, or since :meth:`begin` if that came
+        later (inf if none arrived yet); refused ones do not count.
 
         Returns
         -------
@@ -268,7 +274,7 @@ class ZenohLink:
         """
         if self.last_arrival_ns is None:
             return float("inf")
-        return (time.time_ns() - self.last_arrival_ns) * 1e-9
+        return (time.time_ns() - max(self.last_arrival_ns, self._begun_ns)) * 1e-9
 
     def peer_refusal(self, waited_s: float) -> LinkRefused:
         """The error that says why nothing was accepted from the peer, by what was refused.
