@@ -97,6 +97,9 @@ class RosBridge:
         The signals and their topics (:meth:`TopicMap.from_signals`).
     window : IdleWindow, optional
         The loop's idle window (a new one if omitted).
+    session : zenoh.Session, optional
+        A session opened from ``settings`` before the loop started (``zenoh.open`` holds the
+        interpreter lock for about 1 ms); the bridge's thread opens one itself if omitted.
 
     Notes
     -----
@@ -104,11 +107,12 @@ class RosBridge:
     period from the loop, :meth:`close` it at the end. The first three are for one loop thread.
     """
 
-    def __init__(self, settings: RosSettings, topics: TopicMap, window: IdleWindow | None = None) -> None:
+    def __init__(
+        self, settings: RosSettings, topics: TopicMap, window: IdleWindow | None = None, session: Any = None
+    ) -> None:
         if not isinstance(settings, RosSettings):
             raise InputError("settings", f"a RosSettings, got {type(settings).__name__}")
-        self.settings = settings
-        self.topics = topics
+        self.settings, self.topics, self._opened = settings, topics, session
         self._ring = Ring(settings.queue, topics.width)
         self._rate = float(settings.rate_hz)
         self._poll_s = min(0.5 / self._rate, POLL_MAX_S)
@@ -132,17 +136,14 @@ class RosBridge:
         # loop side (written by the loop only)
         self._now_t = -math.inf
         self._last_tick: int | None = None
-        self._n_pushed = 0
-        self._n_decimated = 0
+        self._n_pushed = self._n_decimated = 0
         # thread side (written by the thread only)
         self._wrench: WrenchSample | None = None
         self._stop_requested = False
         self._n_published = self._n_messages = self._n_offline = self._n_open_failures = 0
         self._n_wrench = self._n_commands = self._n_errors = self._matched = 0
         self._refused = dict.fromkeys(REFUSAL_CAUSES, 0)
-        self._last_error = ""
-        self._connected = False
-        self._warned = False
+        self._last_error, self._connected, self._warned = "", False, False
         self._session: Any = None
         self._tokens: list[Any] = []
         self.tokens: tuple[str, ...] = ()
@@ -152,10 +153,8 @@ class RosBridge:
         self.window = window if window is not None else IdleWindow()
         """When the thread may run: after each period's end (:meth:`push`, :meth:`mark`)."""
         self._drained: tuple[np.ndarray, np.ndarray, list[Any]] = (np.zeros(0), np.zeros((0, 0)), [])
-        self._n_drained = 0
-        self._cursor = (0, 0)  # the drained sample and the output to publish next
-        self._matching = [False] * len(self._outputs)
-        self._match_at = 0
+        self._n_drained, self._cursor = 0, (0, 0)  # the drained samples; the sample and output to publish next
+        self._matching, self._match_at = [False] * len(self._outputs), 0
 
     def _key(self, name: str, msg_type: str) -> str:
         t = MESSAGE_TYPES[msg_type]
@@ -467,7 +466,7 @@ class RosBridge:
     def _open(self, zenoh: Any) -> None:
         s = self.settings
         self._idle()
-        session = zenoh.open(s.zenoh_config())
+        session, self._opened = self._opened or zenoh.open(s.zenoh_config()), None
         declared: list[Any] = []
         try:
             zid = str(session.zid())

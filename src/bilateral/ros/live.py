@@ -413,8 +413,9 @@ class LiveView:
         shapes, texts = sample_signals(values)
         key = (tuple(shapes.items()), texts)
         buffers = self._maps.get(key)
-        if buffers is None:
-            buffers = self._maps[key] = [MessageBuffer(tp) for tp in topics_of(shapes, texts, self.settings.robots)]
+        if buffers is None:  # about 1 ms of Python for ch4's 33 topics: a tick of its own, sent from the next
+            self._maps[key] = [MessageBuffer(tp) for tp in topics_of(shapes, texts, self.settings.robots)]
+            return
         for buf in buffers:
             self._send(f"/{stream.name}/{buf.topic.name}", buf.topic.msg_type, partial(buf.fill, t, values), ns)
         if math.isfinite(stream.margin_min):

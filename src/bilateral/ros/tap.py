@@ -7,7 +7,9 @@ MCAP export's, :mod:`bilateral.ros.messages`), which the first sample of a close
 building it and the :class:`~bilateral.ros.bridge.RosBridge` takes 1.5-2 ms of Python, more than
 a 500 Hz loop's idle time, so the first sample starts a builder thread instead, which waits for
 the loop's idle window (:class:`~bilateral.ros.window.IdleWindow`, shared with the bridge), builds
-both and starts the bridge (whose thread opens the Zenoh session). The samples of the ticks
+both and starts the bridge, handing it the Zenoh session that the tap opened when it was made,
+before the run (``zenoh.open`` holds the interpreter lock for about 1 ms; without a router the
+bridge's thread retries). The samples of the ticks
 before the bridge exists are kept (references, at most ``PENDING_MAX``; beyond that counted in
 ``n_pending_dropped``) and handed to the bridge at the first push after it exists, so a run's
 first messages are published too. rosbags is loaded when the tap is made, before the run. Each
@@ -74,6 +76,19 @@ class RosTap:
         self._n_pending_dropped = 0
         self._builder: threading.Thread | None = None
         self._build_error: BaseException | None = None
+        self._session: Any = None  # opened now, before the run: zenoh.open holds the interpreter ~1 ms
+        self._opener = threading.Thread(target=self._open_session, name="bilateral-ros-open", daemon=True)
+        self._opener.start()
+
+    def _open_session(self) -> None:
+        """Open the Zenoh session before the loop starts; a failure (no router) leaves it to the
+        bridge's thread, which warns, counts and retries."""
+        try:
+            import zenoh
+
+            self._session = zenoh.open(self.settings.zenoh_config())
+        except Exception:  # noqa: BLE001 - the bridge reports it when it tries again
+            self._session = None
 
     def begin(self, name: str, loop: Any) -> None:
         """A closed loop called ``name`` starts (``loop``: its statistics).
@@ -98,8 +113,10 @@ class RosTap:
             frame = topics.frame()
             self._views = topics.views(frame)
             self._names, self._texts, self._frame = tuple(self._views), topics.texts, frame
+            self._opener.join()
             self._next_window()
-            bridge = RosBridge(self.settings, topics, self.window)  # about 1 ms too
+            bridge = RosBridge(self.settings, topics, self.window, self._session)  # about 1 ms too
+            self._session = None  # the bridge's now
             self._next_window()
             self.bridge = bridge.start()  # last: the loop reads it
         except BaseException as exc:  # raised in the loop at its next push
@@ -167,6 +184,10 @@ class RosTap:
         self.window.wake()
         if self._builder is not None:
             self._builder.join(5.0)
+        self._opener.join(5.0)
+        if self._session is not None:  # no bridge was built (no sample came): the session is ours to close
+            self._session.close()
+            self._session = None
         bridge = self.bridge
         if bridge is not None:
             for t_kept, kept in self._pending:
