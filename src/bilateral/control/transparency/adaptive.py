@@ -23,14 +23,13 @@ from a worker thread. ``jump_to`` applies a target at once (an oracle that knows
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from bilateral.control.transparency.mpc import TransparencyMPC
-from bilateral.errors import InputError, ShapeError
+from bilateral.errors import ShapeError
 from bilateral.learning.estimate import ContactEstimator
 from bilateral.models.teleop1dof import LinearTeleopModel
 from bilateral.validation import as_array, check_positive
@@ -64,9 +63,7 @@ class AdaptSettings:
 
     def __post_init__(self) -> None:
         for name in ("rate", "model_rate", "requery_fraction", "model_fraction", "update_period"):
-            v = getattr(self, name)
-            if not (isinstance(v, int | float) and math.isfinite(v) and v > 0):
-                raise InputError(name, f"must be finite and > 0, got {v!r}")
+            check_positive(name, getattr(self, name))
 
 
 @dataclass(frozen=True)
