@@ -22,8 +22,14 @@ def test_run_writes_summary_trajectory_and_figures(tmp_path):
 
 
 def test_no_plots(tmp_path):
+    """No figure, and ``figures`` says so (an empty list, not a missing key); a second run into the
+    same folder says that the earlier run's files stay there."""
     out = CliRunner().invoke(main, ["run", "ch2-mpc", "--out", str(tmp_path), "--quiet", "--no-plots", *SHORT])
     assert out.exit_code == 0 and not list(tmp_path.glob("*.png"))
+    assert json.loads((tmp_path / "summary.json").read_text())["figures"] == []
+    assert "earlier run" not in out.output
+    again = CliRunner().invoke(main, ["run", "ch2-mpc", "--out", str(tmp_path), "--quiet", "--no-plots", *SHORT])
+    assert again.exit_code == 0 and "holds an earlier run" in again.output
 
 
 def test_bad_input_exits_2_with_the_field_named(tmp_path):
@@ -34,6 +40,7 @@ def test_bad_input_exits_2_with_the_field_named(tmp_path):
         (["run", "ch2-mpc", "--set", "mpc.N=fifteen"], "mpc.N"),
         (["run", "ch2-mpc", "--set", "plant.m_f=0"], "plant.m_f"),
         (["run", "ch2-mpc", "--set", "truth.dt=0.0007"], "truth.dt"),
+        (["run", "ch2-mpc", "--set", "mpc.Ts=0.00001"], "shorter than the integration step"),
     ]
     for args, field in cases:
         out = r.invoke(main, args + ["--out", str(tmp_path / "x"), "--quiet"])

@@ -136,6 +136,12 @@ def check_integer_multiple(field: str, period: float, step: float) -> int:
     """
     ratio = period / step
     n = round(ratio)
+    if ratio < 1.0 - 1e-9:
+        raise ConfigError(
+            field,
+            f"the control period {period:g} s is shorter than the integration step {step:g} s: "
+            f"lower {field} or lengthen the period",
+        )
     if n < 1 or abs(ratio - n) > 1e-9 * max(1.0, ratio):
         raise ConfigError(
             field,

@@ -8,7 +8,8 @@ driven by playwright-core; skipped, saying why, where node or Chromium is absent
 Mutations caught: a row whose summary path is wrong (``ours`` missing: "no value"), a figure not
 written or linked at the wrong path (the browser sees a broken image), a ratio computed against
 the wrong value (the checks on the LMS estimates against theta* of (3.58)/(3.61)), a statement's
-check ignored (``passes`` on a failing value), ``--only`` accepting an unknown name, the report's
+check ignored (``passes`` on a failing value), ``--only`` accepting an unknown name (or
+creating the output folder before refusing it), the report's
 numbers read from anything but the runs (the numbers follow a changed run).
 """
 
@@ -104,6 +105,7 @@ def test_the_html_report_opens_in_a_browser_with_every_figure(quick, browser_env
 def test_only_an_unknown_experiment_exits_2_naming_only(tmp_path):
     res = CliRunner().invoke(main, ["reproduce", "--quick", "--only", "ch9-nothing", "--out", str(tmp_path / "r")])
     assert res.exit_code == 2 and "--only" in res.output and "ch9-nothing" in res.output
+    assert not (tmp_path / "r").exists()  # refused before anything is written
 
 
 def test_the_data_files_are_checked():

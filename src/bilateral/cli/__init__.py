@@ -36,6 +36,7 @@ from bilateral.cli.common import (
     report_outcome,
     scenario_options,
     stamped,
+    warn_earlier_run,
     writable_out,
 )
 from bilateral.cli.reproduce import reproduce
@@ -178,6 +179,7 @@ def run(
         writable_out(out_dir)
     except InputError as exc:
         _bad_input(exc)
+    warn_earlier_run(out_dir)
     taps: list[Any] = []
     if ros:
         from bilateral.ros.settings import RosSettings

@@ -134,6 +134,14 @@ def writable_out(out_dir: Path) -> Path:
     return out_dir
 
 
+def warn_earlier_run(out_dir: Path) -> None:
+    """Say so when ``out_dir`` holds an earlier run: its files that the new run does not write
+    again (figures of another set of options, ``run.mcap``) stay beside the new ones."""
+    if (out_dir / "summary.json").is_file():
+        click.echo(f"note: {out_dir} holds an earlier run; files this run does not write again stay there "
+                   "(give a new --out to keep runs apart)", err=True)  # fmt: skip
+
+
 def headline(summary: dict[str, Any], keys: Sequence[str]) -> str:
     """``status`` and the values at the dotted ``keys`` of ``summary`` (the experiment's headline
     figures, those a campaign collects), as one line; a key the summary lacks is left out."""
@@ -163,4 +171,5 @@ def report_outcome(outcome: Any, out_dir: Path) -> None:
         click.echo(f"run failed: {summary['error']} (partial results in {out_dir})", err=True)
         sys.exit(EXIT_RUN_FAILED)
     if summary["status"] != "ok":
-        click.echo(f"status: {summary['status']}: {summary.get('conditions', {})}", err=True)
+        said = "; ".join(f"{c}: {', '.join(map(str, d))}" for c, d in summary.get("conditions", {}).items())
+        click.echo(f"status: {summary['status']} ({said})" if said else f"status: {summary['status']}", err=True)

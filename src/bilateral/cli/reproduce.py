@@ -24,9 +24,11 @@ def reproduce(quick: bool, out_dir: Path | None, only: tuple[str, ...], n_seeds:
     statement of the thesis asks for), and our figures beside the thesis' captions."""
     from bilateral.reproduce import reproduce as run_all
     from bilateral.reproduce import write_report
+    from bilateral.reproduce.runner import experiments_to_run
 
     out = out_dir or stamped("reproduce")
     try:
+        experiments_to_run(only)  # a bad --only before anything is written
         writable_out(out)
         rep = run_all(out, quick=quick, only=only, n_seeds=n_seeds, jobs=jobs)
     except (InputError, ConfigError) as exc:

@@ -317,8 +317,7 @@ def run_to_dir(
     summary = dict(result.summary, source=loaded.source)
     if taps:
         summary["watchers"] = close_taps(taps)
-    if plotter is not None:
-        summary["figures"] = [p.name for p in plotter(result, out_dir)]
+    summary["figures"] = [p.name for p in plotter(result, out_dir)] if plotter is not None else []
     write_json(out_dir / "summary.json", summary)
     return RunOutcome(0, summary, result)
 

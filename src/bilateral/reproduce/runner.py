@@ -27,7 +27,7 @@ from bilateral.experiments import load_scenario, run_to_dir
 from bilateral.plotting import plot_result
 from bilateral.reproduce.values import ThesisFigure, ThesisValue, load_thesis
 
-__all__ = ["ExperimentRuns", "Reproduction", "Row", "reproduce", "run_experiment_seeds"]
+__all__ = ["ExperimentRuns", "Reproduction", "Row", "experiments_to_run", "reproduce", "run_experiment_seeds"]
 
 
 @dataclass
@@ -173,6 +173,16 @@ def run_experiment_seeds(
     return ExperimentRuns(name, tuple(seeds), summaries, figures_dir, time.perf_counter() - t0)
 
 
+def experiments_to_run(only: Sequence[str] = ()) -> list[str]:
+    """The experiments that the thesis' data files name, in their order (only those of ``only``
+    if given); raises :class:`InputError` naming ``--only`` for a name they do not have."""
+    names = list(dict.fromkeys(v.experiment for v in load_thesis()[0]))
+    for name in only:
+        if name not in names:
+            raise InputError("--only", f"no thesis values for {name!r}; the experiments are {names}")
+    return [n for n in names if n in only] if only else names
+
+
 def reproduce(
     out: Path, *, quick: bool = False, only: Sequence[str] = (), n_seeds: int = 4, jobs: int | None = None
 ) -> Reproduction:
@@ -202,12 +212,7 @@ def reproduce(
     """
     t0 = time.perf_counter()
     values, figures, quick_overrides = load_thesis()
-    names = list(dict.fromkeys(v.experiment for v in values))
-    for name in only:
-        if name not in names:
-            raise InputError("--only", f"no thesis values for {name!r}; the experiments are {names}")
-    if only:
-        names = [n for n in names if n in only]
+    names = experiments_to_run(only)
     runs = []
     for name in names:
         loaded = load_scenario(name, [])
