@@ -183,6 +183,15 @@ def test_arms_share_draws_and_the_swap_summary(result):
         assert "convergence_s" not in seg and seg["n_swaps"] <= 1
 
 
+def test_the_run_has_its_figure(result, tmp_path):
+    """The estimate against the truth and the metric per segment, one PNG (catches the experiment
+    left without a figure writer: a run with plots wrote none)."""
+    from bilateral.plotting import plot_result
+
+    paths = plot_result(result, tmp_path)
+    assert [p.name for p in paths] == ["online_contextual.png"] and paths[0].stat().st_size > 10_000
+
+
 @pytest.mark.parametrize(
     "override, field",
     [

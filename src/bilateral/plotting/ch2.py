@@ -135,3 +135,34 @@ def plot_run(result: ExperimentResult, out_dir: Path) -> list[Path]:
             f"metric {result.summary['metric']:.3g}",
         )
     ]
+
+
+@figures_for(ch2.ONLINE)
+def plot_online(result: ExperimentResult, out_dir: Path) -> list[Path]:
+    """The online stage (5.2.1): the true ``k_e`` against the estimate and the prediction model's
+    ``k_e`` of the adaptive run, and the metric (2.27) of each segment for the three runs."""
+    trajs, s = result.trajectories, result.summary
+    t = trajs["adaptive"]
+    fig, (ax_k, ax_m) = plt.subplots(2, 1, figsize=(8, 6), constrained_layout=True)
+    ax_k.plot(t["t"], t["k_e_true"], color="black", label="true $k_e$")
+    ax_k.plot(t["t"], t["k_hat"], color=FOLLOWER, lw=0.8, label=r"estimate $\hat k_e$")
+    ax_k.plot(t["t"], t["k_model"], color=LEADER, ls="--", label="prediction model's $k_e$")
+    ax_k.set_xlabel("time [s]")
+    ax_k.set_ylabel("$k_e$ [Nm/rad]")
+    ax_k.set_title("online estimate of the environment and the model that follows it")
+    ax_k.legend(loc="lower right", fontsize=8)
+    kinds = [k for k in ("fixed", "adaptive", "oracle") if k in s["arms"]]
+    n = len(s["segments"])
+    width = 0.8 / len(kinds)
+    for j, kind in enumerate(kinds):
+        metrics = [seg["metric"] for seg in s["arms"][kind]]
+        ax_m.bar(np.arange(n) + (j - (len(kinds) - 1) / 2) * width, metrics, width, label=kind)
+    ax_m.set_xticks(np.arange(n), [f"$k_e$ = {seg['k_e']:g}" for seg in s["segments"]])
+    ax_m.set_ylabel("metric (2.27)")
+    ax_m.set_yscale("log")
+    ax_m.set_title("each segment, scored after its first adapt.score_after seconds")
+    ax_m.legend(fontsize=8)
+    path = out_dir / "online_contextual.png"
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return [path]
