@@ -23,7 +23,40 @@ from bilateral.errors import InputError
 if TYPE_CHECKING:
     from bilateral.runtime.loop import Pacer
 
-__all__ = ["Controller", "Recorder", "System", "Trajectory", "diagnostic_fields", "run_closed_loop", "signal_spec"]
+__all__ = [
+    "Controller",
+    "Recorder",
+    "System",
+    "Trajectory",
+    "diagnostic_fields",
+    "run_closed_loop",
+    "signal_spec",
+    "wrapped_time",
+]
+
+
+def wrapped_time(inner: str) -> Any:
+    """The settable run time ``t`` [s] of a :class:`System` that wraps another: the time of its
+    attribute ``inner`` (``t = wrapped_time("system")`` in the wrapper's class body).
+
+    Parameters
+    ----------
+    inner : str
+        The attribute that holds the wrapped system.
+
+    Returns
+    -------
+    property
+        Reads ``float(self.<inner>.t)``; assigning sets ``self.<inner>.t``.
+    """
+
+    def get(self: Any) -> float:
+        return float(getattr(self, inner).t)
+
+    def put(self: Any, value: float) -> None:
+        getattr(self, inner).t = value
+
+    return property(get, put, doc="The wrapped system's run time [s] (settable).")
 
 
 class System(Protocol):

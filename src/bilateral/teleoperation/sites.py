@@ -30,7 +30,7 @@ import numpy as np
 from bilateral.errors import BilateralError
 from bilateral.runtime.link import LinkSettings, ZenohLink
 from bilateral.runtime.wire import REFUSAL_CAUSES, Kind
-from bilateral.sim.simulator import System
+from bilateral.sim.simulator import System, wrapped_time
 
 __all__ = ["FollowerSite", "LeaderCounts", "LeaderSite", "Link", "Payload", "PeerLost", "SiteSplit", "link_summary"]
 
@@ -189,14 +189,8 @@ class FollowerSite:
         self._obs: Any = None
         self._begun = False
 
-    @property
-    def t(self) -> float:
-        """The plant's run time [s] (settable)."""
-        return self.system.t
-
-    @t.setter
-    def t(self, value: float) -> None:
-        self.system.t = value
+    t = wrapped_time("system")
+    """The plant's run time [s] (settable)."""
 
     def observe(self) -> Any:
         """The controller's observation: the follower plant's measurement merged with the newest

@@ -20,6 +20,7 @@ from typing import Any
 
 from bilateral.runtime.device import DeviceState, HapticDevice
 from bilateral.runtime.devices import DeviceContext, open_device
+from bilateral.sim.simulator import wrapped_time
 from bilateral.sim.teleop3dof import TeleopSystem3DoF
 from bilateral.teleoperation.interfaces import ROLES, DeviceReader, Interface, JointInterface, VICInterface
 from bilateral.teleoperation.session import LEAD
@@ -58,14 +59,8 @@ class DeviceSystem:
         self._started = False
         self._grid: float | None = None
 
-    @property
-    def t(self) -> float:
-        """The simulated system's time [s]."""
-        return float(self.system.t)
-
-    @t.setter
-    def t(self, value: float) -> None:
-        self.system.t = value
+    t = wrapped_time("system")
+    """The simulated system's time [s] (settable)."""
 
     def new_loop(self) -> None:
         """A new closed loop (with its own schedule) starts on this system: a simulated device's

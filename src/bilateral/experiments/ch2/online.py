@@ -62,7 +62,7 @@ from bilateral.learning.estimate import ContactEstimator, ContactEstimatorSettin
 from bilateral.learning.space import SearchSpace
 from bilateral.models.teleop1dof import LinearTeleopModel
 from bilateral.sim.metrics import transparency_metric
-from bilateral.sim.simulator import Recorder, Trajectory
+from bilateral.sim.simulator import Recorder, Trajectory, wrapped_time
 from bilateral.world.environment import EnvironmentSegments
 
 ARMS = ("fixed", "adaptive", "oracle")
@@ -154,14 +154,8 @@ class SegmentedPlant:
         self.k = 0
         self.system.env = segments.environment(0)
 
-    @property
-    def t(self) -> float:
-        """The plant's time [s]."""
-        return self.system.t
-
-    @t.setter
-    def t(self, value: float) -> None:
-        self.system.t = value
+    t = wrapped_time("system")
+    """The plant's time [s] (settable)."""
 
     def segment(self, k: int) -> int:
         """The segment of period ``k``."""
@@ -254,14 +248,8 @@ class _Nominal:
     def __init__(self, plant: SegmentedPlant) -> None:
         self.plant, self.Ts = plant, plant.Ts
 
-    @property
-    def t(self) -> float:
-        """The plant's time [s]."""
-        return self.plant.t
-
-    @t.setter
-    def t(self, value: float) -> None:
-        self.plant.t = value
+    t = wrapped_time("plant")
+    """The plant's time [s] (settable)."""
 
     def observe(self) -> np.ndarray:
         return self.plant.observe()[:5]
