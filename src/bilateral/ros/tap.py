@@ -167,10 +167,14 @@ class RosTap:
             self.window.mark()
             return
         if self._pending:
-            for t_kept, kept in self._pending:
-                self._send(bridge, t_kept, kept)
-            self._pending.clear()
+            self._hand_over(bridge)
         self._send(bridge, t, values)
+
+    def _hand_over(self, bridge: RosBridge) -> None:
+        """Give ``bridge`` the ticks kept while it was being built, in order."""
+        for t_kept, kept in self._pending:
+            self._send(bridge, t_kept, kept)
+        self._pending.clear()
 
     def stats(self) -> dict[str, Any]:
         """What the bridge did (published, dropped, refused), as plain values ({} before it started)."""
@@ -190,7 +194,5 @@ class RosTap:
             self._session = None
         bridge = self.bridge
         if bridge is not None:
-            for t_kept, kept in self._pending:
-                self._send(bridge, t_kept, kept)
-            self._pending.clear()
+            self._hand_over(bridge)
             bridge.close()
