@@ -75,6 +75,36 @@ def test_robot_port_observer_matches_the_simulated_port_energy(rng, friction):
         assert obs.energy == pytest.approx(true, rel=1e-5, abs=1e-8)
 
 
+def test_a_skipped_period_books_the_friction_bound_over_its_real_length(rng):
+    """Every fourth sample is skipped (the loop overran: the torque is held for two periods and the
+    next sample comes ``2 Ts`` later). Given the real interval, the observer stays below the port
+    energy the simulator integrates. Mutation caught: the friction bound over the nominal ``Ts``
+    (``dq' B dq / Ts`` for an increment made over ``2 Ts``: more friction booked than the arm can
+    have dissipated, and the observed energy above the true one)."""
+    leader = omega7_like()
+    x0 = np.array([-0.01, 0.0, 0.0])
+    target = lambda t: (x0 + 0.01 * np.array([np.sin(5 * t), np.cos(3 * t) - 1, np.sin(2 * t)]), np.zeros(3))  # noqa: E731
+    system = TeleopSystem3DoF(
+        leader, leader, lambda x, xd: np.zeros(3), HandImpedance(200.0, 8.0), target, 0.002, 0.0005, [0.16, 0, 0]
+    )
+    system.reset(x0, x0)
+    obs = RobotPortObserver(0.002)
+    h = None
+    for k in range(600):
+        o = system.observe()
+        obs.observe(o.leader, h)
+        tau = o.leader.g_q + 0.02 * rng.standard_normal(3)
+        obs.hold(tau)
+        cmd = VICCommand(np.zeros(3), np.zeros(3), tau, o.follower.g_q)
+        system.advance(cmd)
+        h = 0.002
+        if k % 4 == 3:  # the next period is skipped: the same torque, no sample
+            system.advance(cmd)
+            h = 0.004
+    obs.observe(system.observe().leader, h)
+    assert obs.energy <= system.E_port[0] + 1e-9
+
+
 def adversarial_run(rng, protect: bool, m=0.1, n=4000):
     """A mass at a port whose controller pushes energy out (negative damping and random pushes);
     the controller's observed energy is what entered it, ``-sum f_k (x_k+1 - x_k)``."""

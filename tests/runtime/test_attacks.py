@@ -74,9 +74,9 @@ class Net:
                 if self.f.receive(0.0) is not None:
                     self.f.send(0.0, {"u_l": np.array([0.0]), "answers": np.array(0.0)}, Kind.COMMAND)
                 self.lead.receive(0.0)
-            else:
-                self.f.poll()
-                self.lead.poll()
+            else:  # receive: a state's body is decoded (and a malformed one refused) when it is taken
+                self.f.receive(0.0)
+                self.lead.receive(0.0)
             time.sleep(0.002)
 
     def keys(self):
@@ -93,9 +93,10 @@ class Net:
     def real_gets_through(self, value):
         """The real leader's next state reaches the follower site's receive(), and nothing forged ever did."""
         self.t += 1e-3
-        self.lead.send(self.t, {"x": np.array([value])})
+        seq = self.lead.send(self.t, {"x": np.array([value])})
         got = self.collect(lambda xs: value in xs)
         assert value in got and FORGED not in got, got
+        return seq
 
     def collect(self, done, seconds=2.0):
         seen: list[float] = []
@@ -162,9 +163,8 @@ def test_a_forged_state_with_any_seq_is_refused_as_tag(net, seq):
     for key in guesses:  # the nonces and the session id hash are public: the keys a guesser can make
         net.to_follower.put(net.forge(key, seq))
     assert net.wait_refused(net.f, "tag", before + len(guesses)) == before + len(guesses)
-    highest = net.f.endpoint.window.highest
-    net.real_gets_through(1.5)
-    assert net.f.endpoint.window.highest == highest + 1  # the window moved by the real message only
+    seq_real = net.real_gets_through(1.5)
+    assert net.f.endpoint.window.highest == seq_real  # the window stands at the real message, no further
 
 
 def test_a_replayed_message_is_refused_as_replay(net):

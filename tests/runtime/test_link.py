@@ -216,6 +216,47 @@ def test_messages_pass_and_counts_add_up():
         lead.close()
 
 
+def test_a_backlog_costs_one_decode_and_its_overtaken_messages_cannot_be_replayed(monkeypatch):
+    """Thirty states that arrive together (a loop that was busy, a start-up) are each authenticated and
+    counted, but only the newest is decoded: a loop that took them all would spend milliseconds in
+    one period (80 us per chapter-4 state here). The overtaken ones are marked seen, so a replay of
+    one is refused. Mutations caught: every arrival decoded; the overtaken ones not entered in the
+    replay window (the replayed copy would be taken as new)."""
+    import bilateral.runtime.endpoint as ep
+
+    f, lead = pair(free_port())
+    try:
+        drain(f, 0.2)
+        raw: list[bytes] = []
+        pub = lead._pub
+
+        class Recording:
+            def put(self, data):
+                raw.append(bytes(data))
+                pub.put(data)
+
+            def undeclare(self):
+                pub.undeclare()
+
+        lead._pub = Recording()
+        for i in range(30):
+            lead.send(i * 1e-3, {"x": np.array([float(i)])})
+        pump(f, until=lambda: len(f._pending) >= 30, seconds=3.0)
+        assert len(f._pending) == 30
+        calls = []
+        real = ep.decode_body
+        monkeypatch.setattr(ep, "decode_body", lambda kind, body: calls.append(kind) or real(kind, body))
+        before = f.stats.n_received
+        p = f.receive(0.0)
+        assert p is not None and p.payload["x"][0] == 29.0
+        assert len(calls) == 1 and f.stats.n_received - before == 30
+        assert f.endpoint.open(raw[10], time.time_ns(), lazy=True) == []  # an overtaken one, again
+        assert f.endpoint.refused["replay"] == 1
+    finally:
+        f.close()
+        lead.close()
+
+
 def test_another_session_never_pairs_and_is_counted():
     """Catches: the session check dropped (a site of another session would pair and command)."""
     port = free_port()  # here the leader site listens, and both the follower and the rogue connect to it

@@ -7,7 +7,7 @@ from __future__ import annotations
 import collections
 import secrets
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -24,6 +24,7 @@ from bilateral.runtime.wire import (
     Message,
     ReplayWindow,
     Role,
+    Undecoded,
     WireError,
     check_tag,
     data_key,
@@ -239,7 +240,7 @@ class Endpoint:
         self._seq += 1
         return self._seq - 1, data
 
-    def open(self, data: bytes, arrival_ns: int) -> list[tuple[Message, int]]:
+    def open(self, data: bytes, arrival_ns: int, lazy: bool = False) -> list[tuple[Message, int]]:
         """Check one arrival; never raises, whatever ``data`` holds.
 
         The header is read, then the tag is checked, then the sequence number against the
@@ -251,6 +252,11 @@ class Endpoint:
             The message as it arrived.
         arrival_ns : int
             When it arrived [ns since the epoch].
+        lazy : bool
+            Leave the body of a STATE or COMMAND undecoded (its payload a :class:`Undecoded`, for
+            :meth:`decode`): a loop that uses only the newest of several arrivals decodes only that
+            one (a backlog of dozens costs a tag check each, not a decode each). The tag and the
+            sequence number are checked here all the same.
 
         Returns
         -------
@@ -267,10 +273,39 @@ class Endpoint:
             if self._rx is None:
                 self._held.append((data, head, arrival_ns))
                 return []
-            return [(self._accept(data, head), arrival_ns)]
+            return [(self._accept(data, head, lazy), arrival_ns)]
         except WireError as exc:
             self.refused[exc.cause] += 1
             return []
+
+    def decode(self, msg: Message) -> Message | None:
+        """``msg`` (from :meth:`open`, with ``lazy``) with its body decoded and its sequence number
+        accepted into the window, or None: seen already (``replay``), or a body that is malformed or
+        too large; the refusal is counted in :attr:`refused`. A malformed body, even an authentic
+        one far ahead in sequence, moves the window nowhere."""
+        if not isinstance(msg.payload, Undecoded):  # decoded and accepted when it was opened
+            return msg
+        try:
+            self.window.check(msg.seq)
+            payload = decode_body(msg.kind, msg.payload.body)
+        except WireError as exc:
+            self.refused[exc.cause] += 1
+            return None
+        self.window.accept(msg.seq)
+        return replace(msg, payload=payload)
+
+    def overtaken(self, msg: Message) -> None:
+        """Accept the sequence number of ``msg``, an authentic message (from :meth:`open` with ``lazy``)
+        that a newer one overtook before it was decoded (it is never used); one seen already is
+        counted as a ``replay``."""
+        if not isinstance(msg.payload, Undecoded):  # accepted when it was opened
+            return
+        try:
+            self.window.check(msg.seq)
+        except WireError as exc:
+            self.refused[exc.cause] += 1
+            return
+        self.window.accept(msg.seq)
 
     def _on_hello(self, hello: Hello) -> list[tuple[Message, int]]:
         if self.peer_nonce is not None:
@@ -297,12 +332,15 @@ class Endpoint:
                 self.refused[exc.cause] += 1
         return out
 
-    def _accept(self, data: bytes, head: Header) -> Message:
+    def _accept(self, data: bytes, head: Header, lazy: bool = False) -> Message:
         if self._rx is None:
             raise WireError("session", "a data message before the pairing")
         check_tag(data, self._rx)
         self.window.check(head.seq)
-        payload = decode_body(head.kind, memoryview(data)[HEADER.size : HEADER.size + head.body_length])
+        body = memoryview(data)[HEADER.size : HEADER.size + head.body_length]
+        self.confirmed = True  # the tag verified: the peer holds this pairing's keys
+        if lazy and head.kind in (Kind.STATE, Kind.COMMAND):  # accepted into the window when decoded
+            return Message(head.kind, head.sender, head.session, head.seq, head.wall_ns, head.t, Undecoded(body))
+        payload = decode_body(head.kind, body)
         self.window.accept(head.seq)
-        self.confirmed = True
         return Message(head.kind, head.sender, head.session, head.seq, head.wall_ns, head.t, payload)

@@ -25,6 +25,7 @@ the site's loop drains it once a period, so a paced loop that spins does not del
 from __future__ import annotations
 
 import collections
+import threading
 import time
 import warnings
 from typing import Any
@@ -128,10 +129,12 @@ class ZenohLink:
         # every check runs in the site's loop (poll), so the callback holds the interpreter lock
         # for a microsecond
         self._arrived: collections.deque[tuple[int, bytes | None]] = collections.deque(maxlen=settings.queue)
+        self._signal = threading.Event()  # set by each arrival (wait_arrival)
 
         def arrived(sample: Any) -> None:
             body = sample.payload
             self._arrived.append((time.time_ns(), body.to_bytes() if len(body) <= MAX_MESSAGE_BYTES else None))
+            self._signal.set()
 
         self._sub = self.session.declare_subscriber(f"{KEY_PREFIX}/{peer}", arrived)
         self._pending: collections.deque[tuple[Message, int]] = collections.deque()
@@ -181,7 +184,7 @@ class ZenohLink:
             if data is None:
                 self.endpoint.refused["size"] += 1
                 continue
-            for msg, at in self.endpoint.open(data, arrival):
+            for msg, at in self.endpoint.open(data, arrival, lazy=True):
                 if msg.kind == Kind.REPORT:
                     self.reports.append(msg)
                     continue
@@ -191,6 +194,18 @@ class ZenohLink:
         hello = self.endpoint.hello(time.monotonic_ns())
         if hello is not None:
             self._pub.put(hello)
+
+    def wait_arrival(self, until_ns: int) -> bool:
+        """Block until a sample arrives or ``time.perf_counter_ns()`` reaches ``until_ns``; True if one is
+        queued. The thread sleeps meanwhile (a real-time loop that polled would keep a core, and the
+        interpreter lock, from the threads that deliver the samples)."""
+        remaining = until_ns - time.perf_counter_ns()
+        if remaining <= 0:
+            return bool(self._arrived)
+        self._signal.clear()
+        if self._arrived:
+            return True
+        return self._signal.wait(remaining * 1e-9)
 
     def receive(self, t: float) -> Packet | None:
         """The newest accepted message that arrived since the last call.
@@ -207,8 +222,7 @@ class ZenohLink:
         """
         self.poll()
         st = self.stats
-        best: Packet | None = None
-        best_wall = 0
+        fresh: list[Message] = []
         while self._pending:
             msg, arrival = self._pending.popleft()
             self.last_arrival_ns = arrival
@@ -225,12 +239,24 @@ class ZenohLink:
             if msg.seq <= self._newest:
                 st.n_stale += 1
                 continue
-            self._newest = msg.seq
-            best, best_wall = Packet(msg.seq, msg.t, t, msg.payload), msg.wall_ns
-        if best is not None:
-            st.age_us.append((time.time_ns() - best_wall) * 1e-3)
-            self.last_sent_wall_ns = best_wall
-        return best
+            fresh.append(msg)
+        # only the newest is decoded (the others are overtaken): newest first, the next one if its
+        # body is malformed; the overtaken ones are marked seen without a decode
+        fresh.sort(key=lambda m: m.seq, reverse=True)
+        best = None
+        for i, msg in enumerate(fresh):
+            best = self.endpoint.decode(msg)
+            if best is not None:
+                for older in fresh[i + 1 :]:
+                    self.endpoint.overtaken(older)
+                break
+            st.n_received -= 1  # refused after all
+        if best is None:
+            return None
+        self._newest = best.seq
+        st.age_us.append((time.time_ns() - best.wall_ns) * 1e-3)
+        self.last_sent_wall_ns = best.wall_ns
+        return Packet(best.seq, best.t, t, best.payload)
 
     def begin(self) -> None:
         """The run starts now: what arrived until here (while the sites were starting up) is left out
@@ -415,6 +441,14 @@ class SimulatedLink:
             self.stopped = True
             return None
         return Packet(pkt.seq, pkt.t_sent, pkt.t_arrival, payload)
+
+    def wait_arrival(self, until_ns: int) -> bool:
+        """Sleep a short while (at most until ``until_ns``, ``time.perf_counter_ns``); the simulated
+        channel delivers by the sites' simulated times, so False."""
+        remaining = until_ns - time.perf_counter_ns()
+        if remaining > 0:
+            time.sleep(min(20e-6, remaining * 1e-9))
+        return False
 
     def silent_for(self) -> float:
         """Simulated seconds since the last message (inf if none yet)."""

@@ -82,6 +82,7 @@ __all__ = [
     "Message",
     "ReplayWindow",
     "Role",
+    "Undecoded",
     "WireError",
     "check_tag",
     "data_key",
@@ -206,6 +207,14 @@ class Message:
     wall_ns: int
     t: float
     payload: Any
+
+
+@dataclass(frozen=True, slots=True)
+class Undecoded:
+    """An authenticated STATE or COMMAND's ``body`` (memoryview: the bytes between the header and the
+    tag), not decoded yet (:meth:`~bilateral.runtime.endpoint.Endpoint.decode`)."""
+
+    body: memoryview
 
 
 # ====================================================================== encoding

@@ -146,6 +146,10 @@ class Link(Protocol):
         ``seq`` and ``payload``), or None if none did."""
         ...
 
+    def wait_arrival(self, until_ns: int) -> bool:
+        """Block until a message arrives or ``time.perf_counter_ns()`` reaches ``until_ns``."""
+        ...
+
     def silent_for(self) -> float:
         """Seconds [s] since the last accepted message arrived (inf if none yet)."""
         ...
@@ -209,7 +213,7 @@ class FollowerSite:
         if pkt is None and self._wait_ns > 0:  # this period's leader state may be on its way
             end = time.perf_counter_ns() + self._wait_ns
             while pkt is None and time.perf_counter_ns() < end:
-                time.sleep(20e-6)
+                self.link.wait_arrival(end)
                 pkt = self.link.receive(self.system.t)
         if pkt is not None:
             self.leader, self.leader_seq = pkt.payload, pkt.seq
@@ -336,7 +340,7 @@ class LeaderSite:
         if self.started and self._wait_ns > 0:  # wait (a while) for the command that answers this state
             end = entered + self._wait_ns  # from the start of the period's work: the rest is the plant's
             while not link.stopped and (pkt is None or pkt.payload["answers"] < seq) and time.perf_counter_ns() < end:
-                time.sleep(20e-6)
+                link.wait_arrival(end)
                 pkt = link.receive(system.t) or pkt
             if pkt is not None and pkt.payload["answers"] >= seq:
                 counts.n_periods_answered += 1

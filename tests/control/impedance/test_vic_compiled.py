@@ -28,7 +28,7 @@ import pytest
 
 from bilateral.control.impedance.vic import VariableImpedanceTeleop, VICObservation, VICSettings
 from bilateral.control.impedance.vic_kernel import smallest_eigenvalue
-from bilateral.errors import NonFiniteError, ShapeError
+from bilateral.errors import InputError, NonFiniteError, ShapeError
 from bilateral.experiments import load_scenario
 from bilateral.experiments.ch4 import vic as ch4
 from bilateral.models.robot3dof import inverse_kinematics, omega3_like, omega7_like, task_space_terms
@@ -193,3 +193,39 @@ def test_smallest_eigenvalue_matches_lapack(rng):
         M = 0.5 * (M + M.T)
         expected = np.linalg.eigvalsh(M)[0]
         assert smallest_eigenvalue(M, A) == pytest.approx(expected, abs=1e-14 * max(1.0, np.abs(M).max()))
+
+
+@pytest.mark.parametrize("what", ["gaps", "booked"])
+def test_sample_gaps_and_the_leader_sites_booking_match(recorded, what):
+    """Both paths book the friction bound over the time since the last sample (a period the loop
+    skipped is two periods long), and take the leader's port energy booked at its own site when the
+    observation carries it. Each variant changes the record (against the same observations without
+    it), so a path that ignores it differs. Mutations caught: the compiled friction bound over the
+    nominal ``Ts``, the leader's booking ignored by either path, its increment taken from the wrong
+    state."""
+    sc, s, obs = recorded["ch4-maze"]
+    ps = replace(sc.passivity, enabled=True)
+    settings, Ts = VICSettings(M_f=sc.impedance.M_f, passivity=ps), sc.sim.Ts
+    if what == "gaps":  # every fifth sample comes one period late: time runs on, the state is the same
+        t = np.cumsum([Ts * (2 if k % 5 == 4 else 1) for k in range(len(obs))])
+        changed = [replace(o, t=float(tk)) for o, tk in zip(obs, t)]
+    else:  # the leader's own site booked a little more than the follower site would
+        booked = np.cumsum(np.abs(np.sin(np.arange(len(obs))))) * 1e-5
+        changed = [replace(o, leader_port_energy=float(e)) for o, e in zip(obs, booked)]
+    ref, cmp = pair(s.profile, settings, Ts, s.x_l0, s.x_f0)
+    err, records = replay(ref, cmp, changed)
+    assert err <= 1e-12
+    _, plain = replay(*pair(s.profile, settings, Ts, s.x_l0, s.x_f0), obs)
+    field = "E_obs_leader" if what == "booked" else "E_obs_follower"
+    assert max(abs(getattr(a, field) - getattr(b, field)) for a, b in zip(records, plain)) > 1e-9
+    if what == "booked":
+        assert records[-1].E_obs_leader == pytest.approx(booked[-1] - booked[0], rel=1e-12)
+
+
+def test_a_leader_booking_that_is_not_finite_is_refused_by_name(recorded):
+    sc, s, obs = recorded["ch4-maze"]
+    for compiled in (False, True):
+        ctrl = VariableImpedanceTeleop(s.profile, VICSettings(M_f=sc.impedance.M_f), sc.sim.Ts, compiled=compiled)
+        ctrl.reset(s.x_l0, s.x_f0)
+        with pytest.raises(InputError, match="leader_port_energy"):
+            ctrl.step(replace(obs[0], leader_port_energy=float("nan")))

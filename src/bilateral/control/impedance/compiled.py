@@ -41,7 +41,7 @@ from bilateral.errors import InputError, ShapeError
 __all__ = ["CompiledStep"]
 
 _FOLLOWER_D, _LEADER_B, _FOLLOWER_B = int(Flag.FOLLOWER_D), int(Flag.LEADER_B), int(Flag.FOLLOWER_B)
-_REFERENCE, _BETA4 = int(Flag.REFERENCE), int(Flag.BETA4_LIMIT)
+_REFERENCE, _BETA4, _LEADER_BOOKED = int(Flag.REFERENCE), int(Flag.BETA4_LIMIT), int(Flag.LEADER_BOOKED)
 
 # every array the kernels check, as (robot, attribute) of the observation or another input's name,
 # with its dimensions (the first refused is named)
@@ -120,8 +120,8 @@ class CompiledStep:
         zv, zm, eye, flt = self._zv, self._zm, np.eye(self.m), self.filter
         state, work, cfg = self.state.copy(), self._work.copy(), flt.config.copy()
         prev = flt.packed.copy()
-        vic_pre(zv, zv, eye, zv, zv, eye, zv, 0.0, zv, zv, zv, zv, eye, zv, 0.0, zv, zm, zm, zm, 0, 0.0, prev,
-                self._prev2, cfg, self._vcfg, state, work)  # fmt: skip
+        vic_pre(zv, zv, eye, zv, zv, eye, zv, 0.0, zv, zv, zv, zv, eye, zv, 0.0, zv, zm, zm, zm, 0, 0.0, 1.0, 0.0,
+                prev, self._prev2, cfg, self._vcfg, state, work)  # fmt: skip
         fout, _ = filter_step(zv, zv, zv, zv, zv, zm, zm, zm, zm, zm, self._prev2, cfg, self._fwork)
         vic_post(fout, prev, zv, zv, zv, eye, zv, zv, eye, zv, zv, eye, zm, zv, zm, zv, zv, 0, self._vcfg, state, work)
         # the filter's kernel stays open to other types: the Python filter converts its own inputs
@@ -133,7 +133,15 @@ class CompiledStep:
         self.state[:] = 0.0
         self.state[self.states.tank] = tank
 
-    def run(self, obs: Any, K_f_d: np.ndarray, D_f_d: np.ndarray, retry: bool = True) -> tuple[np.ndarray, np.ndarray]:
+    def run(
+        self,
+        obs: Any,
+        K_f_d: np.ndarray,
+        D_f_d: np.ndarray,
+        h: float,
+        booked: float | None = None,
+        retry: bool = True,
+    ) -> tuple[np.ndarray, np.ndarray]:
         """One period: the filter's new packed array and the output array
         (:class:`~bilateral.control.impedance.vic_kernel.OutputLayout`); the filter's next state is
         left in the filter.
@@ -144,6 +152,10 @@ class CompiledStep:
             The period's observation.
         K_f_d, D_f_d : (m, m) arrays
             The desired follower impedance [N/m, N s/m].
+        h : float
+            The time since the last sample [s] (the friction bound's interval).
+        booked : float or None
+            The leader's port energy booked at its own site, cumulative [J] (None: observed here).
         retry : bool
             On an input of another type than float64 C arrays, convert and run again (once).
 
@@ -182,16 +194,18 @@ class CompiledStep:
         if obs.beta4_limit is not None:
             b4 = float(obs.beta4_limit)
             flags |= _BETA4
+        if booked is not None:
+            flags |= _LEADER_BOOKED
         flt, work, state, vcfg, prev2, cfg = self.filter, self._work, self.state, self._vcfg, self._prev2, self._cfg
         prev = flt.packed
         try:
             code = vic_pre(L.x, L.xd, L.H, L.q, L.qd, L.H_q, LB, float(L.U), F.x, F.xd, F.q, F.qd, F.H_q, FB,
-                           float(F.U), f_e, K_f_d, D_f_d, LD, flags, b4, prev, prev2, cfg, vcfg, state,
-                           work)  # fmt: skip
+                           float(F.U), f_e, K_f_d, D_f_d, LD, flags, b4, h, 0.0 if booked is None else booked, prev,
+                           prev2, cfg, vcfg, state, work)  # fmt: skip
         except TypeError:  # another type than float64 C arrays: converted (or named), then run again
             if not retry:
                 raise
-            return self.run(self._converted(obs), *self._floats(K_f_d, D_f_d), retry=False)
+            return self.run(self._converted(obs), *self._floats(K_f_d, D_f_d), h, booked, retry=False)
         if code:
             self._refused(obs, K_f_d, D_f_d)
         fout, code = filter_step(L.x, L.xd, F.x, F.xd, f_e, self._K_l_d, K_f_d, self._D_l_d, D_f_d, LD, prev2, cfg,

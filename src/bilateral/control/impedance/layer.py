@@ -14,9 +14,18 @@ period is
 
 the energy balance of the arm: the actuator term is exact for a held torque (encoder
 increments, :class:`~bilateral.control.energy.HeldEffortObserver`), and the friction integral
-is bounded below by ``dq' B dq / Ts`` (Jensen's inequality), which is what the layer books. The
-observed energy therefore never exceeds the true port energy (with an exact model), at the
-operator's port as at the environment's, and no force sensor is needed at either.
+is bounded below by ``dq' B dq / h`` (Jensen's inequality), ``h`` the time between the two samples,
+which is what the layer books. The observed energy therefore never exceeds the true port energy
+(with an exact model), at the operator's port as at the environment's, and no force sensor is
+needed at either. ``h`` is the measured interval, not the nominal ``Ts``: when a real-time loop
+skips a period, the torque is held for ``2 Ts`` or more, and ``dq' B dq / Ts`` would then book up to
+twice the friction the arm can have dissipated.
+
+Two sites. The site that computes the command for a robot it does not drive knows neither the
+torque that robot really held (a late command is replaced by the one before it) nor how long it
+held it (a sample that is lost or late spans two periods). The robot's own site knows both, so it
+books its port and sends the cumulative figure; the layer then books its increments
+(``leader_booked``), with the storage evaluated at the same sample.
 
 Observed margin and tank. With ``V`` the storage (4.11) at each sample, the observed
 counterpart of the passivity condition (4.9)-(4.10) is
@@ -86,11 +95,31 @@ class RobotPortObserver:
         self._stored: float | None = None
         self._q: np.ndarray | None = None
 
-    def observe(self, terms: TaskSpaceTerms) -> float:
+    def observe(self, terms: TaskSpaceTerms, h: float | None = None, booked: float | None = None) -> float:
         """Book the period that ended at the sample ``terms`` (with the joint state); return the port energy
-        it brought [J]."""
+        it brought [J].
+
+        Parameters
+        ----------
+        terms : TaskSpaceTerms
+            The robot's terms at the sample, with its joint state.
+        h : float, optional
+            The time since the last sample [s] (default ``Ts``): the friction bound is
+            ``dq' B dq / h``. A period the loop skipped lasts two or more ``Ts``, and booking ``Ts``
+            for it would book more friction than the arm dissipated (Jensen's bound holds for the
+            interval the increment ``dq`` was made over).
+        booked : float, optional
+            The port energy booked at the robot's own site, cumulative [J]: the observer then books its
+            increment since the last sample and nothing of its own. A site that drives the robot knows
+            the torque it really held and for how long; the other site only knows what it commanded.
+        """
         if terms.q is None or terms.qd is None:
             raise InputError("observation", "the energy layer needs the joint state (q, qd) of both robots")
+        if booked is not None:  # the robot's own booking stands in for its stored energy
+            de = booked - self._stored if self._stored is not None else 0.0
+            self.energy += de
+            self._stored, self._q = booked, np.array(terms.q, dtype=float)
+            return de
         stored = terms.energy
         w_act = self._actuator.observe(terms.q)
         de = 0.0
@@ -98,7 +127,7 @@ class RobotPortObserver:
             de = stored - self._stored - w_act
             if self.count_friction and terms.B is not None:
                 dq = terms.q - self._q
-                de += float(dq @ (terms.B * dq)) / self.Ts
+                de += float(dq @ (terms.B * dq)) / (self.Ts if h is None else h)
             self.energy += de
         self._stored, self._q = stored, np.array(terms.q, dtype=float)
         return de
@@ -192,7 +221,14 @@ class EnergyLayer:
         self.leader.load(*leader)
         self.follower.load(*follower)
 
-    def observe(self, leader: TaskSpaceTerms, follower: TaskSpaceTerms, V: float) -> float:
+    def observe(
+        self,
+        leader: TaskSpaceTerms,
+        follower: TaskSpaceTerms,
+        V: float,
+        h: float | None = None,
+        leader_booked: float | None = None,
+    ) -> float:
         """Book the period that ended at this sample (storage ``V`` [J] now); return the new tank level [J].
 
         Parameters
@@ -201,8 +237,12 @@ class EnergyLayer:
             Both robots' terms at the sample (with their joint states).
         V : float
             The storage (4.11) at the sample [J].
+        h : float, optional
+            The time since the last sample [s] (default ``Ts``; :meth:`RobotPortObserver.observe`).
+        leader_booked : float, optional
+            The leader's port energy as its own site booked it, cumulative [J] (a two-site run).
         """
-        dE = self.leader.observe(leader) + self.follower.observe(follower)
+        dE = self.leader.observe(leader, h, leader_booked) + self.follower.observe(follower, h)
         if self._V is not None:
             dM = dE - (V - self._V)
             self.margin += dM

@@ -105,6 +105,11 @@ class VICObservation:
         Optional external follower reference ``(x_f^r, xd_f^r)`` [m, m/s] for the end of this
         period that replaces the reference filter (4.26) (wave variables deliver the reference
         velocity themselves); ``None``: the filter's reference.
+    leader_port_energy : float or None
+        The leader's port energy booked at the leader's own site, cumulative [J] (a two-site run:
+        that site knows the torque it held and for how long); the energy layer books its increments
+        instead of observing the leader itself (:mod:`~bilateral.control.impedance.layer`).
+        ``None``: the layer observes the leader from its terms.
     """
 
     leader: TaskSpaceTerms
@@ -113,6 +118,21 @@ class VICObservation:
     t: float = 0.0
     beta4_limit: float | None = None
     reference: tuple[np.ndarray, np.ndarray] | None = None
+    leader_port_energy: float | None = None
+
+
+def leader_port_energy(obs: VICObservation) -> float | None:
+    """``obs.leader_port_energy`` as a float, or None; a value that is not finite is refused by name."""
+    e = obs.leader_port_energy
+    if e is None:
+        return None
+    try:
+        e = float(e)
+    except (TypeError, ValueError):
+        raise InputError("leader_port_energy", f"expected a number, got {type(e).__name__}") from None
+    if not np.isfinite(e):
+        raise InputError("leader_port_energy", f"is not finite ({e})")
+    return e
 
 
 class VICCommand(NamedTuple):
@@ -271,6 +291,7 @@ class VariableImpedanceTeleop:
             )  # fmt: skip
             self._compiled.reset(self.filter.tank)
         self._slices = self._output_slices()
+        self._t_last: float | None = None
 
     @property
     def layer(self) -> EnergyLayer:
@@ -293,10 +314,17 @@ class VariableImpedanceTeleop:
         K_f, _ = self.profile(np.asarray(x_f, dtype=float), 0.0)
         self.filter.reset(x_l, x_f, self.settings.K_l * np.eye(self.m), K_f)
         self._smooth = np.zeros((2, self.m))
+        self._t_last = None
         self._layer.reset(self.filter.tank)
         if self._compiled is not None:
             self._compiled.reset(self.filter.tank)
         self.diagnostics = empty_diagnostics(self.diagnostics.beta.size, self.m)
+
+    def _elapsed(self, t: float) -> float | None:
+        """The time since the last step's sample [s], or None (the first step, or a clock that did not
+        advance: the layer then books ``Ts``)."""
+        last, self._t_last = self._t_last, t
+        return t - last if last is not None and t > last else None
 
     def step(self, obs: VICObservation) -> VICCommand:
         """One control period: the passivity filter (4.23)-(4.34), then the laws (4.5)-(4.8).
@@ -327,7 +355,9 @@ class VariableImpedanceTeleop:
         t0 = time.perf_counter()
         K_f_d, D_f_d = self.profile(obs.follower.x, obs.t)
         t1 = time.perf_counter()
-        r, a = self._compiled.run(obs, K_f_d, D_f_d)  # type: ignore[union-attr]
+        h = self._elapsed(obs.t)
+        booked = leader_port_energy(obs)
+        r, a = self._compiled.run(obs, K_f_d, D_f_d, self.Ts if h is None else h, booked)  # type: ignore[union-attr]
         t2 = time.perf_counter()
         beta, lam, K_f, K_l, x_f_r, xd_f_r, xdd_f_r, x_l_r, scalars, f_l, f_f, tau_l, tau_f, felt, f_damp = self._slices
         omega, slack, zeta, V, E_l, E_f, margin, modulated, alpha, tank = a[scalars].tolist()
@@ -374,7 +404,7 @@ class VariableImpedanceTeleop:
             damping_limit if self._layer_on else None,
             obs.beta4_limit,
         )
-        tank = self._layer.observe(L, F, storage)
+        tank = self._layer.observe(L, F, storage, self._elapsed(obs.t), leader_port_energy(obs))
         if self._layer_on:  # the filter's budget is the observed tank (a debt when negative)
             self.filter.tank = tank
         # the follower law (4.7)-(4.8) runs on the reference state the storage (4.11) and omega

@@ -79,10 +79,11 @@ class Flag(IntEnum):
     FOLLOWER_B = 4
     REFERENCE = 8
     BETA4_LIMIT = 16
+    LEADER_BOOKED = 32
 
 
 _FOLLOWER_D, _LEADER_B, _FOLLOWER_B = int(Flag.FOLLOWER_D), int(Flag.LEADER_B), int(Flag.FOLLOWER_B)
-_REFERENCE, _BETA4 = int(Flag.REFERENCE), int(Flag.BETA4_LIMIT)
+_REFERENCE, _BETA4, _LEADER_BOOKED = int(Flag.REFERENCE), int(Flag.BETA4_LIMIT), int(Flag.LEADER_BOOKED)
 
 # a port's block: booked energy, its actuator part, stored energy, "observed once", "torque held",
 # then the last joint angles (m) and the held torque (m)
@@ -179,7 +180,7 @@ def smallest_eigenvalue(M: np.ndarray, A: np.ndarray) -> float:
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def vic_pre(
     Lx, Lxd, LH, Lq, Lqd, LHq, LB, LU, Fx, Fxd, Fq, Fqd, FHq, FB, FU, f_e, K_f_d, D_f_d, LD, flags,
-    beta4_limit, prev, prev2, cfg, vcfg, state, work,
+    beta4_limit, h, booked, prev, prev2, cfg, vcfg, state, work,
 ):  # fmt: skip
     """The part of a period before the filter: returns 0, or ``SHAPE`` when one of its inputs has the
     wrong shape.
@@ -204,6 +205,11 @@ def vic_pre(
         The :class:`Flag` bits of the optional inputs that are present.
     beta4_limit : float
         Cap on ``beta_4`` (with ``Flag.BETA4_LIMIT``) [1/s].
+    h : float
+        The time since the last sample [s]: the friction bound's interval.
+    booked : float
+        The leader's port energy booked at its own site, cumulative [J] (with ``Flag.LEADER_BOOKED``:
+        the leader's port then books its increment, the booked total kept where the stored energy is).
     prev, prev2 : arrays
         The filter's packed array (not modified), and where its input copy is written.
     cfg : array
@@ -265,19 +271,25 @@ def vic_pre(
         w_act, de = 0.0, 0.0
         act, energy = state[b + PORT_ACTUATOR], state[b + PORT_ENERGY]
         seen = state[b + PORT_SEEN] > 0.5
-        if seen and state[b + PORT_HELD] > 0.5:  # the held torque times the joint increments
-            for i in range(m):
-                w_act += state[b + PORT_Q + m + i] * (q[i] - state[b + PORT_Q + i])
-            act += w_act
-        if seen:
-            de = stored - state[b + PORT_STORED] - w_act
-            if friction:  # the friction bound dq' B dq / Ts
-                f = 0.0
+        if k == 0 and (flags & _LEADER_BOOKED) != 0:  # booked at the leader's site: its increment
+            stored = booked
+            if seen:
+                de = booked - state[b + PORT_STORED]
+                energy += de
+        else:
+            if seen and state[b + PORT_HELD] > 0.5:  # the held torque times the joint increments
                 for i in range(m):
-                    dq = q[i] - state[b + PORT_Q + i]
-                    f += dq * (B[i] * dq)
-                de += f / Ts
-            energy += de
+                    w_act += state[b + PORT_Q + m + i] * (q[i] - state[b + PORT_Q + i])
+                act += w_act
+            if seen:
+                de = stored - state[b + PORT_STORED] - w_act
+                if friction:  # the friction bound dq' B dq / h
+                    f = 0.0
+                    for i in range(m):
+                        dq = q[i] - state[b + PORT_Q + i]
+                        f += dq * (B[i] * dq)
+                    de += f / h
+                energy += de
         work[_W_PORTS + 3 * k] = energy
         work[_W_PORTS + 3 * k + 1] = act
         work[_W_PORTS + 3 * k + 2] = stored

@@ -8,6 +8,7 @@ from typing import Any
 
 import numpy as np
 
+from bilateral.control.impedance.layer import RobotPortObserver
 from bilateral.control.impedance.vic import VICCommand, VICObservation
 from bilateral.experiments.ch4.delay import Ch4DelayScenario, delayed_vic, scheme_results, summarise_runs
 from bilateral.experiments.ch4.energy import flag_generation
@@ -23,9 +24,17 @@ TERMS = ("x", "xd", "H", "Cxd", "g", "J", "H_q", "g_q", "D", "q", "qd", "B")
 
 class Ch4Sites:
     """``ch4-vic`` on two sites: the leader's task-space terms (appendix A) travel with its state,
-    so that the follower site's VIC (4.5)-(4.8) and its storage (4.11) see the leader as measured."""
+    so that the follower site's VIC (4.5)-(4.8) and its storage (4.11) see the leader as measured.
+
+    The leader's port energy is booked at the leader's site (``E_port``), from the torque it really
+    held and the time it held it, and the follower's energy layer books its increments: a command
+    that came late (the leader held the one before) or a leader state that was late (two periods in
+    one increment) would otherwise be booked as if the follower site's command had been held for
+    one nominal period (:mod:`~bilateral.control.impedance.layer`)."""
 
     name = "filtered"
+    leader_booking = True
+    """Whether the follower's layer takes the leader site's booking of its port."""
 
     def __init__(self, sc: Ch4Scenario, robot: str) -> None:
         self.sc = sc
@@ -35,17 +44,25 @@ class Ch4Sites:
         self.controller: Any = build_vic(sc, self.setup, sc.passivity.enabled)
         self.Ts, self.n_periods = sc.sim.Ts, self.setup.n
         self._held: Any = None
+        self.port = RobotPortObserver(self.Ts, self.controller.layer.count_friction)
+        self._t_last: float | None = None
+        self._booked: float | None = None  # the newest leader booking that arrived
 
     def leader_state(self, obs: VICObservation, signals: dict[str, Any]) -> Payload:
         L = obs.leader
+        last, self._t_last = self._t_last, obs.t
+        self.port.observe(L, obs.t - last if last is not None and obs.t > last else None)
         out: Payload = {k: np.asarray(getattr(L, k)) for k in TERMS}
-        out.update(U=np.array(L.U), f_h=np.asarray(signals["f_h"]), E=np.array(signals["E_leader"]))
+        out.update(U=np.array(L.U), f_h=np.asarray(signals["f_h"]), E=np.array(signals["E_leader"]),
+                   E_port=np.array(self.port.energy))  # fmt: skip
         return out
 
     def merge(self, obs: VICObservation, leader: Payload) -> VICObservation:
         terms = {k: leader[k] for k in TERMS}
         L = TaskSpaceTerms(C=None, U=float(leader["U"]), **terms)
-        return VICObservation(L, obs.follower, obs.f_e, obs.t)
+        if self.leader_booking and "E_port" in leader:
+            self._booked = float(leader["E_port"])
+        return VICObservation(L, obs.follower, obs.f_e, obs.t, leader_port_energy=self._booked)
 
     def merge_signals(self, signals: dict[str, Any], leader: Payload) -> dict[str, Any]:
         E_l = float(leader["E"])
@@ -59,6 +76,7 @@ class Ch4Sites:
         if command is not None:  # otherwise the last command is held
             z = np.zeros(3)
             self._held = VICCommand(command["f_l"], z, command["tau_l"], z)
+            self.port.hold(np.asarray(self._held.tau_l, dtype=float))
         return self._held
 
     def safe_leader(self, obs: VICObservation) -> VICCommand:
@@ -83,7 +101,10 @@ class Ch4Sites:
 
 class Ch4DelaySites(Ch4Sites):
     """``ch4-delay`` on two sites: the channel scheme (TDPA, wave variables or none) of
-    :mod:`~bilateral.control.impedance.delay` on the real link, each site running its half."""
+    :mod:`~bilateral.control.impedance.delay` on the real link, each site running its half. The
+    follower's layer observes the (delayed) leader itself, as the one-process run does."""
+
+    leader_booking = False
 
     def __init__(self, sc: Ch4DelayScenario, robot: str) -> None:
         self.sc = self.delay_sc = sc
@@ -95,6 +116,8 @@ class Ch4DelaySites(Ch4Sites):
         self.controller = FollowerHalfController(vic, scheme)
         self.Ts, self.n_periods = sc.sim.Ts, self.setup.n
         self.name = sc.channel.scheme
+        self.port = RobotPortObserver(self.Ts)  # (sent, not used: the scheme observes the leader itself)
+        self._t_last = self._booked = None
 
     def leader_state(self, obs: VICObservation, signals: dict[str, Any]) -> Payload:
         h = self.leader_half
