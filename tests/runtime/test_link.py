@@ -257,6 +257,33 @@ def test_a_backlog_costs_one_decode_and_its_overtaken_messages_cannot_be_replaye
         lead.close()
 
 
+def test_states_sent_before_the_run_began_are_used_but_not_counted():
+    """A backlog of states sent while this site was starting up (the peer waiting for it) arrives
+    after :meth:`begin`: the newest is still this site's first state, but the backlog's latencies
+    are this site's start-up, not the link's, and are left out of the run's counts (``n_late``, the
+    latency percentiles, ``n_received``). Mutation caught: counting them (five late arrivals of a
+    second each, in a run that had none)."""
+    f, lead = pair(free_port())
+    try:
+        drain(f, 0.2)
+        f.begin()
+        past = time.time_ns() - 1_000_000_000  # sent a second before the run began
+        for i in range(5):
+            sealed = lead.endpoint.seal(Kind.STATE, i * 1e-3, {"x": np.array([float(i)])}, past + i)
+            assert sealed is not None
+            lead._pub.put(sealed[1])
+        got = drain(f, 0.5)
+        assert got and got[-1].payload["x"][0] == 4.0
+        assert f.stats.n_received == 0 and f.stats.n_late == 0 and not f.stats.latency_us
+        lead.send(1.0, {"x": np.array([9.0])})
+        got = drain(f, 0.5)
+        assert got and got[-1].payload["x"][0] == 9.0
+        assert f.stats.n_received == 1 and f.stats.n_late == 0
+    finally:
+        f.close()
+        lead.close()
+
+
 def test_another_session_never_pairs_and_is_counted():
     """Catches: the session check dropped (a site of another session would pair and command)."""
     port = free_port()  # here the leader site listens, and both the follower and the rogue connect to it

@@ -228,6 +228,10 @@ class ZenohLink:
             self.last_arrival_ns = arrival
             if msg.kind == Kind.STOP:
                 continue
+            if msg.wall_ns < self._begun_ns:  # sent before this site's run began: start-up, not counted
+                if msg.seq > self._newest:
+                    fresh.append(msg)
+                continue
             st.n_received += 1
             if st.first_seq is None:
                 st.first_seq = msg.seq
@@ -250,7 +254,8 @@ class ZenohLink:
                 for older in fresh[i + 1 :]:
                     self.endpoint.overtaken(older)
                 break
-            st.n_received -= 1  # refused after all
+            if msg.wall_ns >= self._begun_ns:
+                st.n_received -= 1  # refused after all
         if best is None:
             return None
         self._newest = best.seq
@@ -259,8 +264,9 @@ class ZenohLink:
         return Packet(best.seq, best.t, t, best.payload)
 
     def begin(self) -> None:
-        """The run starts now: what arrived until here (while the sites were starting up) is left out
-        of the counts and the latencies; refused messages stay counted. The peer's silence counts
+        """The run starts now: what was sent until here (while the sites were starting up) is left out
+        of the counts and the latencies, also when it arrives later (a backlog that this site's
+        start-up held up); refused messages stay counted. The peer's silence counts
         from here at the earliest: a site whose own start-up took longer than ``peer_timeout_s``
         after the last message (its peer waiting for its first command) does not take that for
         a silent peer."""
