@@ -217,11 +217,13 @@ def test_messages_pass_and_counts_add_up():
 
 
 def test_a_backlog_costs_one_decode_and_its_overtaken_messages_cannot_be_replayed(monkeypatch):
-    """Thirty states that arrive together (a loop that was busy, a start-up) are each authenticated and
-    counted, but only the newest is decoded: a loop that took them all would spend milliseconds in
-    one period (80 us per chapter-4 state here). The overtaken ones are marked seen, so a replay of
-    one is refused. Mutations caught: every arrival decoded; the overtaken ones not entered in the
-    replay window (the replayed copy would be taken as new)."""
+    """A hundred states that arrive together (a loop that was busy, a start-up) are each authenticated
+    and counted, but only the newest is decoded: a loop that took them all would spend milliseconds
+    in one period (80 us per chapter-4 state here). The overtaken ones are entered in the window,
+    oldest first, so none is refused (more than the 64 of the reorder window lie below the newest)
+    and a replay of one is. Mutations caught: every arrival decoded; the overtaken ones not entered
+    in the window (the replayed copy would be taken as new); the newest entered first (the oldest
+    36 then refused as replays, what a loaded machine showed)."""
     import bilateral.runtime.endpoint as ep
 
     f, lead = pair(free_port())
@@ -239,18 +241,19 @@ def test_a_backlog_costs_one_decode_and_its_overtaken_messages_cannot_be_replaye
                 pub.undeclare()
 
         lead._pub = Recording()
-        for i in range(30):
+        for i in range(100):
             lead.send(i * 1e-3, {"x": np.array([float(i)])})
-        pump(f, until=lambda: len(f._pending) >= 30, seconds=3.0)
-        assert len(f._pending) == 30
+        pump(f, until=lambda: len(f._pending) >= 100, seconds=3.0)
+        assert len(f._pending) == 100
         calls = []
         real = ep.decode_body
         monkeypatch.setattr(ep, "decode_body", lambda kind, body: calls.append(kind) or real(kind, body))
         before = f.stats.n_received
         p = f.receive(0.0)
-        assert p is not None and p.payload["x"][0] == 29.0
-        assert len(calls) == 1 and f.stats.n_received - before == 30
-        assert f.endpoint.open(raw[10], time.time_ns(), lazy=True) == []  # an overtaken one, again
+        assert p is not None and p.payload["x"][0] == 99.0
+        assert len(calls) == 1 and f.stats.n_received - before == 100
+        assert f.stats.n_refused_total == 0
+        assert f.endpoint.open(raw[90], time.time_ns(), lazy=True) == []  # an overtaken one, again (in the window)
         assert f.endpoint.refused["replay"] == 1
     finally:
         f.close()

@@ -278,34 +278,42 @@ class Endpoint:
             self.refused[exc.cause] += 1
             return []
 
-    def decode(self, msg: Message) -> Message | None:
-        """``msg`` (from :meth:`open`, with ``lazy``) with its body decoded and its sequence number
-        accepted into the window, or None: seen already (``replay``), or a body that is malformed or
-        too large; the refusal is counted in :attr:`refused`. A malformed body, even an authentic
-        one far ahead in sequence, moves the window nowhere."""
-        if not isinstance(msg.payload, Undecoded):  # decoded and accepted when it was opened
-            return msg
-        try:
-            self.window.check(msg.seq)
-            payload = decode_body(msg.kind, msg.payload.body)
-        except WireError as exc:
-            self.refused[exc.cause] += 1
-            return None
-        self.window.accept(msg.seq)
-        return replace(msg, payload=payload)
+    def take(self, fresh: list[Message]) -> Message | None:
+        """The newest of ``fresh`` (authentic messages from :meth:`open` with ``lazy``, newer than any
+        taken before) whose body decodes, or None; its seq and those of the older ones are accepted
+        into the window, in ascending order as if each had been taken (a duplicate is counted as a
+        ``replay``). Only that one body is decoded: a malformed one is counted and moves the window
+        nowhere, even an authentic one far ahead, and the next newest is tried.
 
-    def overtaken(self, msg: Message) -> None:
-        """Accept the sequence number of ``msg``, an authentic message (from :meth:`open` with ``lazy``)
-        that a newer one overtook before it was decoded (it is never used); one seen already is
-        counted as a ``replay``."""
-        if not isinstance(msg.payload, Undecoded):  # accepted when it was opened
-            return
-        try:
-            self.window.check(msg.seq)
-        except WireError as exc:
-            self.refused[exc.cause] += 1
-            return
-        self.window.accept(msg.seq)
+        Parameters
+        ----------
+        fresh : list of Message
+            What arrived since the last call, in any order.
+        """
+        chosen: Message | None = None
+        failed: set[int] = set()
+        for msg in sorted(fresh, key=lambda m: m.seq, reverse=True):
+            if not isinstance(msg.payload, Undecoded):  # decoded and accepted when it was opened
+                chosen = msg
+                break
+            try:
+                chosen = replace(msg, payload=decode_body(msg.kind, msg.payload.body))
+                break
+            except WireError as exc:
+                self.refused[exc.cause] += 1
+                failed.add(id(msg))
+        if chosen is None:
+            return None
+        for msg in sorted(fresh, key=lambda m: m.seq):
+            if msg.seq > chosen.seq or id(msg) in failed or not isinstance(msg.payload, Undecoded):
+                continue
+            try:
+                self.window.check(msg.seq)
+            except WireError as exc:  # a second copy of one in this batch
+                self.refused[exc.cause] += 1
+                continue
+            self.window.accept(msg.seq)
+        return chosen
 
     def _on_hello(self, hello: Hello) -> list[tuple[Message, int]]:
         if self.peer_nonce is not None:

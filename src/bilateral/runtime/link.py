@@ -244,18 +244,10 @@ class ZenohLink:
                 st.n_stale += 1
                 continue
             fresh.append(msg)
-        # only the newest is decoded (the others are overtaken): newest first, the next one if its
-        # body is malformed; the overtaken ones are marked seen without a decode
-        fresh.sort(key=lambda m: m.seq, reverse=True)
-        best = None
-        for i, msg in enumerate(fresh):
-            best = self.endpoint.decode(msg)
-            if best is not None:
-                for older in fresh[i + 1 :]:
-                    self.endpoint.overtaken(older)
-                break
-            if msg.wall_ns >= self._begun_ns:
-                st.n_received -= 1  # refused after all
+        # only the newest is decoded (the others are overtaken: entered in the window undecoded)
+        best = self.endpoint.take(fresh)
+        top = best.seq if best is not None else -1  # the ones above it were refused after all
+        st.n_received -= sum(1 for m in fresh if m.seq > top and m.wall_ns >= self._begun_ns)
         if best is None:
             return None
         self._newest = best.seq
