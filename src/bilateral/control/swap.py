@@ -73,15 +73,15 @@ class _Gate:
     started now ends before it. A loop that has not stepped for 1.25 periods is idle: the worker goes on."""
 
     def __init__(self, period: float | None) -> None:
-        self.open = threading.Event()
-        self.open.set()
+        self.stepping = threading.Lock()  # held by a step (a lock: a tenth of an Event's cost per step)
         self.period = period
         self.began = -float("inf")  # when the last step began [perf_counter s]
 
     def wait(self) -> None:
         """Block until a segment may run."""
         while True:
-            self.open.wait()
+            with self.stepping:  # no step runs now
+                pass
             if self.period is None:
                 return
             since = time.perf_counter() - self.began
@@ -288,12 +288,14 @@ class ProblemSwap(Generic[T]):
     def begin(self) -> None:
         """A step starts: the worker stops at its next segment boundary."""
         gate = self._gate
-        gate.open.clear()
+        gate.stepping.acquire(blocking=False)  # (held already: a step began and did not end; still closed)
         gate.began = time.perf_counter()
 
     def end(self) -> None:
-        """The step is over: the worker may go on."""
-        self._gate.open.set()
+        """The step is over: the worker may go on (nothing to do when no step had begun)."""
+        stepping = self._gate.stepping
+        if stepping.locked():
+            stepping.release()
 
     def take(self, k: int) -> tuple[T, bool]:
         """The boundary of step ``k``: the problem that step solves, and whether it landed here.

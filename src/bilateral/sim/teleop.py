@@ -237,11 +237,13 @@ class TeleopSystem1DoF:
         self.t = 0.0
         self.t_start = 0.0
         self.state = [0.0, 0.0, 0.0, 0.0]
+        self._f_h_now: tuple[float, float] | None = None  # (t, the operator's force at t), from observe
 
     def reset(self, state: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0), t: float = 0.0) -> None:
         """Put the robots at rest (or in ``state = (x_l, xd_l, x_f, xd_f)``) at time ``t``."""
         self.state = [float(s) for s in state]
         self.t = float(t)
+        self._f_h_now = None
         self.sensors.reset()
         z = np.zeros(1)  # the compiled RK4 loaded now, not in a timed period
         rk4_teleop1dof(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, z)
@@ -251,6 +253,7 @@ class TeleopSystem1DoF:
         """Let the human apply ``signal(t - t_start)`` from now on."""
         self.f_h = signal
         self.t_start = self.t if t_start is None else t_start
+        self._f_h_now = None
 
     def human_force(self, t: float) -> float:
         """The operator's force [N] at time ``t`` [s]."""
@@ -333,8 +336,9 @@ class TeleopSystem1DoF:
     def observe(self) -> np.ndarray:
         """Measured state ``[x_l, xd_l, x_f, xd_f, f_h] (5,)`` for the controller."""
         s = self.state
+        self._f_h_now = (self.t, self.human_force(self.t))  # signals() reports the same force
         x_l, v_l, x_f, v_f, self._f_h_meas, self._f_e_meas = self.sensors.read(
-            s[0], s[1], s[2], s[3], self.human_force(self.t), self.env.force(s[2], s[3])
+            s[0], s[1], s[2], s[3], self._f_h_now[1], self.env.force(s[2], s[3])
         )
         self._meas = (x_l, v_l, x_f, v_f)
         return np.array([x_l, v_l, x_f, v_f, self._f_h_meas])
@@ -342,10 +346,11 @@ class TeleopSystem1DoF:
     def signals(self) -> dict[str, float | np.ndarray]:
         """True state and forces, plus the measured environment force (call after ``observe``)."""
         x_l, v_l, x_f, v_f = self.state
+        now = self._f_h_now
         return {
             "t": self.t,
             "x_true": np.array(self.state),
-            "f_h": self.human_force(self.t),
+            "f_h": now[1] if now is not None and now[0] == self.t else self.human_force(self.t),
             "f_e": self.env.force(x_f, v_f),
             "f_e_meas": self._f_e_meas,
         }
