@@ -227,7 +227,7 @@ class SetMembershipLearner:
         self.n_empty = 0
         self.n_updates = 0
         self.n_rejected = 0
-        self._pending: Transition | None = None
+        self._pending: tuple[np.ndarray, np.ndarray] | None = None  # the last transition's _rows
         self.last_update = SMLUpdate(False, False)
 
     def delta_set(self, x: np.ndarray, u: np.ndarray, f_h: float, x_next: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -310,43 +310,62 @@ class SetMembershipLearner:
             np.maximum(self.box.lower - grow, b0.lower), np.minimum(self.box.upper + grow, b0.upper), self.scale
         )
 
-    def update(self, x: np.ndarray, u: np.ndarray, f_h: float, x_next: np.ndarray) -> SMLUpdate:
+    def update(
+        self,
+        x: np.ndarray,
+        u: np.ndarray,
+        f_h: float,
+        x_next: np.ndarray,
+        terms: tuple[np.ndarray, np.ndarray] | None = None,
+    ) -> SMLUpdate:
         """Learn from the transition ``x -> x_next`` under input ``u`` and human force ``f_h``.
 
         Parameters
         ----------
         x, u, f_h, x_next : (n,) array, (m,) array, float, (n,) array
             One transition: state, command [N], human force [N] and the measured successor state.
+        terms : tuple of arrays, optional
+            ``(D_x(x) (n, p), residual (n,))`` of this transition, when the caller has them already
+            (:meth:`~bilateral.models.uncertain.UncertainAffineModel.D_x`, ``residual``): each
+            transition's terms are computed once, whichever learner asks.
         """
+        rows = self._rows(x, u, f_h, x_next, terms)
         if not self.settings.outlier_rejection:
-            return self._apply((x, u, f_h, x_next))
-        pending, self._pending = self._pending, (np.array(x), np.array(u), float(f_h), np.array(x_next))
+            return self._apply(rows)
+        pending, self._pending = self._pending, rows
         if pending is None:
             self.last_update = SMLUpdate(False, False)
             return self.last_update
-        if self._consistent(pending, self._pending):
+        if self._consistent(pending, rows):
             return self._apply(pending)
         self.n_rejected += 2  # the spiked sample is shared by both transitions
         self._pending = None
         self.last_update = SMLUpdate(False, False)
         return self.last_update
 
-    def _consistent(self, a: Transition, b: Transition) -> bool:
-        """Do the two transitions' parameter sets, with ``consistency_factor * D``, meet in the set?"""
+    def _rows(
+        self, x: np.ndarray, u: np.ndarray, f_h: float, x_next: np.ndarray, terms: tuple | None
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``(-H_D D_x(x) (q, p), H_D residual (q,))``: what (3.41) and the consistency test need of one
+        transition (its Delta set is ``(first, h_D - second)``)."""
+        H_D = self.disturbance.H
+        D, r = terms if terms is not None else (self.model.D_x(x), self.model.residual(x, u, f_h, x_next))
+        return -H_D @ D, H_D @ r
+
+    def _consistent(self, a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> bool:
+        """Do the two transitions' parameter sets (their :meth:`_rows`), with ``consistency_factor * D``,
+        meet in the set?"""
         g = self.settings.consistency_factor
-        H_D, h_D = self.disturbance.H, self.disturbance.h
-        rows_H, rows_h = [self.theta0.H], [self.theta0.h]
-        for x, u, f_h, x_next in (a, b):
-            rows_H.append(-H_D @ self.model.D_x(x))
-            rows_h.append(g * h_D - H_D @ self.model.residual(x, u, f_h, x_next))
-        H, h = np.vstack(rows_H), np.concatenate(rows_h)
+        h_D = self.disturbance.h
+        H = np.vstack([self.theta0.H, a[0], b[0]])
+        h = np.concatenate([self.theta0.h, g * h_D - a[1], g * h_D - b[1]])
         if self.settings.box_method == "clip":
             return bool(clipped_bounds(self.box.lower, self.box.upper, H, h, np.empty(4)))
         return not Polytope(H, h).intersect(self.box.as_polytope()).is_empty()
 
-    def _apply(self, transition: Transition) -> SMLUpdate:
+    def _apply(self, rows: tuple[np.ndarray, np.ndarray]) -> SMLUpdate:
         start = self.box
-        self._window.append(self.delta_set(*transition))
+        self._window.append((rows[0], self.disturbance.h - rows[1]))  # the Delta set (3.41)
         if len(self._window) > self.settings.window:
             self._window.pop(0)
         self.n_updates += 1
@@ -400,7 +419,13 @@ class LMSEstimator:
         self.theta_hat = self.theta_init.copy()
 
     def update(
-        self, x: np.ndarray, u: np.ndarray, f_h: float, x_next: np.ndarray, box: ParameterBox | None = None
+        self,
+        x: np.ndarray,
+        u: np.ndarray,
+        f_h: float,
+        x_next: np.ndarray,
+        box: ParameterBox | None = None,
+        terms: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> np.ndarray:
         """One LMS step from the transition; returns the new estimate ``(p,)``.
 
@@ -410,9 +435,12 @@ class LMSEstimator:
             One transition: state, command [N], human force [N] and the measured successor state.
         box : ParameterBox, optional
             The set the estimate is projected on (clipped to).
+        terms : tuple of arrays, optional
+            ``(D_x(x), residual)`` of the transition, when the caller has them
+            (:meth:`SetMembershipLearner.update`).
         """
-        D = self.model.D_x(x)
-        err = self.model.residual(x, u, f_h, x_next) - D @ self.theta_hat
+        D, r = terms if terms is not None else (self.model.D_x(x), self.model.residual(x, u, f_h, x_next))
+        err = r - D @ self.theta_hat
         step = self.settings.gain / (self.settings.eps + float(np.sum(D * D)))
         theta = self.theta_hat + step * (D.T @ err)
         if box is not None:

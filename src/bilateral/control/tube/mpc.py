@@ -381,11 +381,16 @@ class AdaptiveTubeMPC:
         x_p, u_p, f_p = self._prev
         changed = empty = False
         sml, lms = self.sml_settings, self.lms_settings
-        if sml.enabled and t >= sml.start:
-            upd = self.sml.update(x_p, u_p, f_p, x)
+        use_sml, use_lms = sml.enabled and t >= sml.start, lms.enabled and t >= lms.start
+        if not (use_sml or use_lms):
+            return False, False
+        m = self.model  # the transition's D_x (3.8) and residual (3.39), once for both learners
+        terms = (m.D_x(x_p), m.residual(x_p, u_p, f_p, x))
+        if use_sml:
+            upd = self.sml.update(x_p, u_p, f_p, x, terms)
             changed, empty = upd.changed, upd.empty
-        if lms.enabled and t >= lms.start:
-            self.lms.update(x_p, u_p, f_p, x, self.sml.box)
+        if use_lms:
+            self.lms.update(x_p, u_p, f_p, x, self.sml.box, terms)
         return changed, empty
 
     def _build(self, box: ParameterBox, th: np.ndarray, due: int, prime: tuple | None, now: bool = False) -> None:
