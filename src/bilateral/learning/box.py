@@ -72,7 +72,9 @@ class ParameterBox:
 
     def same(self, other: ParameterBox) -> bool:
         """Whether ``other`` has exactly the same bounds."""
-        return bool(np.array_equal(self.lower, other.lower) and np.array_equal(self.upper, other.upper))
+        if other is self:
+            return True
+        return self.lower.tolist() == other.lower.tolist() and self.upper.tolist() == other.upper.tolist()
 
     def as_polytope(self) -> Polytope:
         """The box as a :class:`~bilateral.sets.polytope.Polytope` (``2 p`` rows)."""

@@ -441,9 +441,9 @@ class LMSEstimator:
         """
         D, r = terms if terms is not None else (self.model.D_x(x), self.model.residual(x, u, f_h, x_next))
         err = r - D @ self.theta_hat
-        step = self.settings.gain / (self.settings.eps + float(np.sum(D * D)))
+        step = self.settings.gain / (self.settings.eps + float((D * D).sum()))
         theta = self.theta_hat + step * (D.T @ err)
-        if box is not None:
-            theta = np.clip(theta, box.lower, box.upper)
+        if box is not None:  # (np.clip's result, without its overhead)
+            theta = np.minimum(np.maximum(theta, box.lower), box.upper)
         self.theta_hat = theta
         return theta
