@@ -5,8 +5,9 @@
 Runs the closed loop of ``ch3-sim1`` (``mpc.rebuild = "sync"``: no worker thread) in the same
 process, first as fast as it goes, then paced at its 5 ms period by the library's real-time loop
 (:class:`~bilateral.runtime.loop.Pacer`) with its default options and with each option taken back
-(no ``SCHED_FIFO``, no garbage-collector freeze, no 100 us switch interval, all three, and a spin
-through the whole period instead of a sleep), then unpaced again; ``--repeat`` times in all.
+(no ``SCHED_FIFO``, no garbage-collector freeze, no 100 us switch interval, all three, a spin
+through the whole period instead of a sleep, pinned to the last CPU, pinned and spinning), then
+unpaced again; ``--repeat`` times in all.
 
 Printed and written to ``--json`` (default ``runs/paced-overhead-<time>.json``): for each variant
 the median and p99 of the step time over the steps that neither requested nor swapped a problem
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import time
 from pathlib import Path
 
@@ -40,6 +42,8 @@ VARIANTS: dict[str, LoopSettings | None] = {
     "paced, no switch interval": LoopSettings(period=T, switch_interval_us=0.0),
     "paced, none of the three": LoopSettings(period=T, priority=0, gc="none", switch_interval_us=0.0),
     "paced, spinning the whole period": LoopSettings(period=T, spin_us=T * 1e6),
+    "paced, pinned to the last CPU": LoopSettings(period=T, cpu=(os.cpu_count() or 1) - 1),
+    "paced, pinned and spinning": LoopSettings(period=T, cpu=(os.cpu_count() or 1) - 1, spin_us=T * 1e6),
 }
 
 
