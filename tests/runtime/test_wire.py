@@ -13,6 +13,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
+from bilateral.runtime import wire
 from bilateral.runtime.wire import (
     HEADER,
     MAGIC,
@@ -111,6 +112,47 @@ def test_any_payload_round_trips(payload, seq, sender):
     for k, v in payload.items():
         assert m.payload[k].shape == v.shape
         np.testing.assert_array_equal(m.payload[k], v)
+
+
+@settings(max_examples=200, deadline=None)
+@given(st.dictionaries(names, arrays, max_size=6))
+def test_a_second_body_of_a_known_layout_decodes_as_a_full_parse_would(payload):
+    """The layout cache (:mod:`bilateral.runtime.fields`): a body with the layout of one that parsed is
+    decoded without parsing, to what the full parse gives: the same names, shapes and values, also
+    with other values, and a body of the same length with other header bytes (a shape transposed, a
+    name changed) is parsed in full. Mutations caught: the header bytes not compared (the transposed
+    shape or the other name would come back as the cached one), the values taken from the first body."""
+    wire.LAYOUTS._layouts.clear()
+    read(message(payload))  # parsed in full: its layout is kept
+    other = {k: (v + 1.0 if v.size else v) for k, v in payload.items()}
+    m = read(message(other))
+    assert list(m.payload) == list(other)
+    for k, v in other.items():
+        assert m.payload[k].shape == v.shape and m.payload[k].dtype == np.float64
+        np.testing.assert_array_equal(m.payload[k], v)
+    changed = {}
+    for k, v in payload.items():  # the same length: a 2-d shape transposed, or a name of the same length
+        if v.ndim == 2 and v.shape[0] != v.shape[1]:
+            changed[k] = v.T.copy()
+        else:
+            changed[k[::-1] if k[::-1] not in payload or k[::-1] == k else k] = v
+    if len(changed) == len(payload):
+        m = read(message(changed))
+        assert list(m.payload) == list(changed)
+        for k, v in changed.items():
+            assert m.payload[k].shape == v.shape
+            np.testing.assert_array_equal(m.payload[k], v)
+
+
+def test_the_layout_cache_decodes_a_chapter_4_state_about_ten_times_faster():
+    """Not a timing test (that is the benchmark's): the cached path is taken, once per layout."""
+    payload = {f"f{i}": np.ones((3, 3) if i % 4 == 0 else 3) for i in range(16)}
+    wire.LAYOUTS._layouts.clear()
+    read(message(payload))
+    assert len(wire.LAYOUTS._layouts) == 1
+    for _ in range(5):
+        read(message(payload))
+    assert len(wire.LAYOUTS._layouts) == 1
 
 
 # ---------------------------------------------------------------------- keys

@@ -36,6 +36,7 @@ from typing import Any
 
 import numpy as np
 
+from bilateral.runtime.fields import FieldSlot, LayoutCache
 from bilateral.runtime.keys import (
     MIN_SECRET_BYTES,
     NONCE_BYTES,
@@ -58,46 +59,12 @@ from bilateral.runtime.keys import (
     session_id_hash,
 )
 
-__all__ = [
-    "HEADER",
-    "MAGIC",
-    "MAX_BODY_BYTES",
-    "MAX_FIELDS",
-    "MAX_FIELD_VALUES",
-    "MAX_MESSAGE_BYTES",
-    "MAX_NAME_BYTES",
-    "MAX_NDIM",
-    "MAX_REPORT_DEPTH",
-    "MIN_SECRET_BYTES",
-    "NONCE_BYTES",
-    "REFUSAL_CAUSES",
-    "REORDER_WINDOW",
-    "ROLES",
-    "SEQ_JUMP",
-    "SESSION_HASH_BYTES",
-    "TAG_BYTES",
-    "Header",
-    "Hello",
-    "Kind",
-    "Message",
-    "ReplayWindow",
-    "Role",
-    "Undecoded",
-    "WireError",
-    "check_tag",
-    "data_key",
-    "decode",
-    "decode_body",
-    "encode",
-    "generate_secret",
-    "hello_key",
-    "hkdf_expand",
-    "hkdf_extract",
-    "hkdf_sha256",
-    "pairing_prk",
-    "parse_header",
-    "session_id_hash",
-]
+__all__ = ["HEADER", "MAGIC", "MAX_BODY_BYTES", "MAX_FIELDS", "MAX_FIELD_VALUES", "MAX_MESSAGE_BYTES"]
+__all__ += ["MAX_NAME_BYTES", "MAX_NDIM", "MAX_REPORT_DEPTH", "MIN_SECRET_BYTES", "NONCE_BYTES", "REFUSAL_CAUSES"]
+__all__ += ["REORDER_WINDOW", "ROLES", "SEQ_JUMP", "SESSION_HASH_BYTES", "TAG_BYTES", "Header", "Hello", "Kind"]
+__all__ += ["Message", "ReplayWindow", "Role", "Undecoded", "WireError", "check_tag", "data_key", "decode"]
+__all__ += ["decode_body", "encode", "generate_secret", "hello_key", "hkdf_expand", "hkdf_extract", "hkdf_sha256"]
+__all__ += ["pairing_prk", "parse_header", "session_id_hash"]
 
 MAGIC = b"BLT2"
 HEADER = struct.Struct("<4sBBH16sQqdI")
@@ -118,6 +85,8 @@ MAX_FIELD_VALUES = MAX_BODY_BYTES // 8
 """The most float64 values in one field, and the longest dimension (8181: all that fits in a body)."""
 MAX_REPORT_DEPTH = 32
 """The deepest nesting of arrays and objects in a report."""
+LAYOUTS = LayoutCache()
+"""The field layouts decoded so far (:mod:`~bilateral.runtime.fields`)."""
 
 
 class Kind(IntEnum):
@@ -405,9 +374,14 @@ def decode_body(kind: Kind, body: bytes | memoryview) -> Any:
 
 
 def _decode_fields(body: memoryview) -> dict[str, np.ndarray]:
+    fast = LAYOUTS.decode(body)  # the layout of a body that parsed: the same fields (runtime.fields)
+    if fast is not None:
+        return fast
     payload: dict[str, np.ndarray] = {}
+    slots: list[FieldSlot] = []
     n, pos = len(body), 0
     while pos < n:
+        start = pos
         if len(payload) >= MAX_FIELDS:
             raise WireError("size", f"more than {MAX_FIELDS} fields")
         if n - pos < 2:
@@ -440,9 +414,11 @@ def _decode_fields(body: memoryview) -> dict[str, np.ndarray]:
                             f"{MAX_FIELD_VALUES}, and as many along any dimension)")  # fmt: skip
         if n - pos < 8 * count:
             raise WireError("malformed", f"field {name!r} runs past the end of the body")
+        slots.append(FieldSlot(bytes(body[start:pos]), start, name, shape, count))
         values = np.frombuffer(body, dtype="<f8", count=count, offset=pos)
         payload[name] = values.astype(np.float64).reshape(shape)
         pos += 8 * count
+    LAYOUTS.remember(n, tuple(slots))
     return payload
 
 
