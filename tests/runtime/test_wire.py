@@ -144,6 +144,20 @@ def test_a_second_body_of_a_known_layout_decodes_as_a_full_parse_would(payload):
             np.testing.assert_array_equal(m.payload[k], v)
 
 
+@settings(max_examples=200, deadline=None)
+@given(st.dictionaries(names, arrays, max_size=6), st.dictionaries(names, arrays, max_size=6))
+def test_encoding_with_the_headers_kept_gives_the_bytes_of_a_fresh_encoding(first, second):
+    """The encoder keeps each field's packed header by (name, shape): a message encoded after others
+    has the bytes it has when encoded first. Mutation caught: headers kept by name alone (a field
+    whose shape changed would go out with its old shape)."""
+    wire._HEADS.clear()
+    fresh = message(second)
+    wire._HEADS.clear()
+    message(first)
+    message({k: v.reshape(-1) if v.ndim > 1 else v for k, v in second.items()})  # the same names, other shapes
+    assert message(second) == fresh
+
+
 def test_the_layout_cache_decodes_a_chapter_4_state_about_ten_times_faster():
     """Not a timing test (that is the benchmark's): the cached path is taken, once per layout."""
     payload = {f"f{i}": np.ones((3, 3) if i % 4 == 0 else 3) for i in range(16)}

@@ -249,17 +249,32 @@ def _encode_fields(payload: dict[str, Any]) -> bytes:
     if len(payload) > MAX_FIELDS:
         raise WireError("size", f"{len(payload)} fields, more than {MAX_FIELDS}")
     parts = []
+    heads = _HEADS
     for name, value in payload.items():
         a = np.asarray(value, dtype="<f8", order="C")  # (ascontiguousarray would make 0-d 1-d)
+        head = heads.get((name, a.shape))  # a field header this process encoded before: checked then
+        if head is not None:
+            parts.append(head)
+            parts.append(a.tobytes())
+            continue
         key = str(name).encode()
         if not 0 < len(key) <= MAX_NAME_BYTES:
             raise WireError("size", f"field name {name!r} has {len(key)} bytes (1 to {MAX_NAME_BYTES})")
         if a.ndim > MAX_NDIM or a.size > MAX_FIELD_VALUES or max(a.shape, default=0) > MAX_FIELD_VALUES:
             raise WireError("size", f"field {name!r} of shape {a.shape} is beyond {MAX_NDIM} dimensions or "
                             f"{MAX_FIELD_VALUES} values")  # fmt: skip
-        parts.append(struct.pack(f"<H{len(key)}sB{a.ndim}I", len(key), key, a.ndim, *a.shape))
+        head = struct.pack(f"<H{len(key)}sB{a.ndim}I", len(key), key, a.ndim, *a.shape)
+        if len(heads) >= 256:  # bounded: a sender of ever new names keeps only the newest
+            heads.clear()
+        if type(name) is str:
+            heads[(name, a.shape)] = head
+        parts.append(head)
         parts.append(a.tobytes())
     return b"".join(parts)
+
+
+_HEADS: dict[tuple[str, tuple[int, ...]], bytes] = {}
+"""The field headers :func:`_encode_fields` has packed, by (name, shape)."""
 
 
 def _encode_report(payload: Any) -> bytes:
