@@ -37,7 +37,7 @@ from dataclasses import replace
 import numpy as np
 
 from bilateral.experiments import load_scenario
-from bilateral.experiments.ch3.tube import RunSpec, build_controller, build_design, build_plant
+from bilateral.experiments.ch3.tube import build_design, timing_loop
 from bilateral.experiments.result import machine_info, seconds_summary, timing_summary
 from bilateral.learning.sml import SetMembershipLearner
 from bilateral.runtime.loop import LoopSettings, Pacer
@@ -67,11 +67,7 @@ class _CpuTimed:
 def paced_run(mode: str, overrides: tuple[str, ...] = ()) -> dict:
     """One closed loop of ch3-sim1 at its period with ``mpc.rebuild = mode``: the step times and swaps."""
     sc = load_scenario("ch3-sim1", [f"mpc.rebuild={mode}", *overrides]).scenario
-    model, design = build_design(sc)
-    ctrl = build_controller(sc, model, design)
-    theta = (sc.env.k_true - sc.env.k0, sc.env.b_true - sc.env.b0)
-    plant = build_plant(sc, model, RunSpec(0, 0, theta, False))
-    n = int(round(sc.duration / sc.mpc.Ts))
+    ctrl, plant, n = timing_loop(sc)
     timed = _CpuTimed(ctrl)
     with Pacer(LoopSettings(period=sc.mpc.Ts)) as pacer:
         traj = run_closed_loop(plant, timed, n, pacer=pacer).trajectory()
@@ -106,11 +102,7 @@ def paced_run(mode: str, overrides: tuple[str, ...] = ()) -> dict:
 def unpaced_cvxpy(n_cvxpy: int) -> tuple[dict, float, list, int, int]:
     """ch3-sim1 back to back (synchronous rebuilds), with cvxpy on the very QP of some steps."""
     sc = load_scenario("ch3-sim1", ["mpc.rebuild=sync"]).scenario
-    model, design = build_design(sc)
-    ctrl = build_controller(sc, model, design)
-    theta = (sc.env.k_true - sc.env.k0, sc.env.b_true - sc.env.b0)
-    plant = build_plant(sc, model, RunSpec(0, 0, theta, False))
-    n = int(round(sc.duration / sc.mpc.Ts))
+    ctrl, plant, n = timing_loop(sc)
     perf = time.perf_counter
     transitions = []
     compare_at = set(np.linspace(1, n - 1, n_cvxpy).astype(int).tolist())

@@ -29,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from bilateral.experiments import load_scenario
-from bilateral.experiments.ch3.tube import RunSpec, build_controller, build_design, build_plant
+from bilateral.experiments.ch3.tube import timing_loop
 from bilateral.runtime.loop import LoopSettings, Pacer
 from bilateral.sim.simulator import run_closed_loop
 
@@ -49,12 +49,7 @@ VARIANTS: dict[str, LoopSettings | None] = {
 
 def run(settings: LoopSettings | None) -> dict:
     """One closed loop of ch3-sim1: the plain steps' times and the learning part of every step [us]."""
-    sc = load_scenario("ch3-sim1", ["mpc.rebuild=sync"]).scenario
-    model, design = build_design(sc)
-    ctrl = build_controller(sc, model, design)
-    theta = (sc.env.k_true - sc.env.k0, sc.env.b_true - sc.env.b0)
-    plant = build_plant(sc, model, RunSpec(0, 0, theta, False))
-    n = int(round(sc.duration / sc.mpc.Ts))
+    ctrl, plant, n = timing_loop(load_scenario("ch3-sim1", ["mpc.rebuild=sync"]).scenario)
     learn_us: list[float] = []
     learn = ctrl._learn
 

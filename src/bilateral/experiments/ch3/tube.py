@@ -323,6 +323,27 @@ def _run_summary(sc: Ch3Scenario, traj: Trajectory) -> dict[str, Any]:
     }
 
 
+def timing_loop(sc: Ch3Scenario) -> tuple[AdaptiveTubeMPC, UncertainPlant, int]:
+    """The closed loop of ``sc`` that the timing scripts run (``ch3-sim1``): ``theta*`` at the
+    scenario's true ``k_e, b_e``, disturbance seed 0.
+
+    Parameters
+    ----------
+    sc : Ch3Scenario
+        The scenario.
+
+    Returns
+    -------
+    tuple
+        The controller, the plant and the number of steps.
+    """
+    model, design = build_design(sc)
+    ctrl = build_controller(sc, model, design)
+    theta = (sc.env.k_true - sc.env.k0, sc.env.b_true - sc.env.b0)
+    plant = build_plant(sc, model, RunSpec(0, 0, theta, False))
+    return ctrl, plant, int(round(sc.duration / sc.mpc.Ts))
+
+
 def single_spec(sc: Ch3Scenario) -> RunSpec:
     """The closed loop of a single-run scenario: ``theta*`` as ``env.theta_draw`` says, disturbances
     from the scenario's seed (adversarial if ``disturbance.adversarial``)."""
