@@ -325,9 +325,9 @@ class SetMembershipLearner:
         x, u, f_h, x_next : (n,) array, (m,) array, float, (n,) array
             One transition: state, command [N], human force [N] and the measured successor state.
         terms : tuple of arrays, optional
-            ``(D_x(x) (n, p), residual (n,))`` of this transition, when the caller has them already
-            (:meth:`~bilateral.models.uncertain.UncertainAffineModel.D_x`, ``residual``): each
-            transition's terms are computed once, whichever learner asks.
+            This transition's :meth:`~bilateral.models.uncertain.UncertainAffineModel.transition_terms`,
+            when the caller has them already: each transition's terms are computed once, whichever
+            learner asks.
         """
         rows = self._rows(x, u, f_h, x_next, terms)
         if not self.settings.outlier_rejection:
@@ -349,7 +349,7 @@ class SetMembershipLearner:
         """``(-H_D D_x(x) (q, p), H_D residual (q,))``: what (3.41) and the consistency test need of one
         transition (its Delta set is ``(first, h_D - second)``)."""
         H_D = self.disturbance.H
-        D, r = terms if terms is not None else (self.model.D_x(x), self.model.residual(x, u, f_h, x_next))
+        D, r = terms if terms is not None else self.model.transition_terms(x, u, f_h, x_next)
         return -H_D @ D, H_D @ r
 
     def _consistent(self, a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> bool:
@@ -439,7 +439,7 @@ class LMSEstimator:
             ``(D_x(x), residual)`` of the transition, when the caller has them
             (:meth:`SetMembershipLearner.update`).
         """
-        D, r = terms if terms is not None else (self.model.D_x(x), self.model.residual(x, u, f_h, x_next))
+        D, r = terms if terms is not None else self.model.transition_terms(x, u, f_h, x_next)
         err = r - D @ self.theta_hat
         step = self.settings.gain / (self.settings.eps + float((D * D).sum()))
         theta = self.theta_hat + step * (D.T @ err)

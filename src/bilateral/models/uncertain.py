@@ -120,6 +120,19 @@ class UncertainAffineModel:
         """
         return x_next - self.A_0 @ x - (self.B @ u + self.E * f_h)
 
+    def transition_terms(
+        self, x: np.ndarray, u: np.ndarray, f_h: float, x_next: np.ndarray
+    ) -> tuple[np.ndarray, np.ndarray]:
+        """``(D_x(x) (n, p), residual (n,))`` of one transition: all the learners need of it
+        (:meth:`D_x`, :meth:`residual`).
+
+        Parameters
+        ----------
+        x, u, f_h, x_next : (n,) array, (m,) array, float, (n,) array
+            One transition: state, command [N], human force [N] and the measured successor state.
+        """
+        return self.D_x(x), self.residual(x, u, f_h, x_next)
+
     def step(self, theta: np.ndarray, x: np.ndarray, u: np.ndarray, f_h: float, d: np.ndarray) -> np.ndarray:
         """The successor ``x+`` (3.5)-(3.9) for the parameter offset ``theta`` and disturbance ``d``.
 

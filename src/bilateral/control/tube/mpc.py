@@ -384,8 +384,7 @@ class AdaptiveTubeMPC:
         use_sml, use_lms = sml.enabled and t >= sml.start, lms.enabled and t >= lms.start
         if not (use_sml or use_lms):
             return False, False
-        m = self.model  # the transition's D_x (3.8) and residual (3.39), once for both learners
-        terms = (m.D_x(x_p), m.residual(x_p, u_p, f_p, x))
+        terms = self.model.transition_terms(x_p, u_p, f_p, x)  # D_x (3.8), residual (3.39): once for both
         if use_sml:
             upd = self.sml.update(x_p, u_p, f_p, x, terms)
             changed, empty = upd.changed, upd.empty
