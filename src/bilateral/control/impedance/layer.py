@@ -76,7 +76,20 @@ from bilateral.control.energy import HeldEffortObserver, modulate, passivity_dam
 from bilateral.errors import InputError
 from bilateral.models.robot3dof import TaskSpaceTerms
 
-__all__ = ["EnergyLayer", "RobotPortObserver"]
+__all__ = ["EnergyLayer", "RobotPortObserver", "SampleInterval"]
+
+
+class SampleInterval:
+    """The time between a robot's successive samples, for the friction bound's ``h``: call it with each
+    sample's time [s]; it returns the time since the last one, or None (the first sample, or a clock
+    that did not advance: ``Ts`` is booked then)."""
+
+    def __init__(self) -> None:
+        self.last: float | None = None
+
+    def __call__(self, t: float) -> float | None:
+        last, self.last = self.last, t
+        return t - last if last is not None and t > last else None
 
 
 class RobotPortObserver:

@@ -41,7 +41,7 @@ import numpy as np
 
 from bilateral.control.energy import held_damping_limit
 from bilateral.control.impedance.compiled import CompiledStep
-from bilateral.control.impedance.layer import EnergyLayer
+from bilateral.control.impedance.layer import EnergyLayer, SampleInterval
 from bilateral.control.impedance.passivity import PassivityFilter, PassivityInput, PassivitySettings
 from bilateral.errors import InputError
 from bilateral.models.robot3dof import TaskSpaceTerms
@@ -291,7 +291,7 @@ class VariableImpedanceTeleop:
             )  # fmt: skip
             self._compiled.reset(self.filter.tank)
         self._slices = self._output_slices()
-        self._t_last: float | None = None
+        self._interval = SampleInterval()  # the time since the last step's sample (the layer's h)
 
     @property
     def layer(self) -> EnergyLayer:
@@ -314,17 +314,11 @@ class VariableImpedanceTeleop:
         K_f, _ = self.profile(np.asarray(x_f, dtype=float), 0.0)
         self.filter.reset(x_l, x_f, self.settings.K_l * np.eye(self.m), K_f)
         self._smooth = np.zeros((2, self.m))
-        self._t_last = None
+        self._interval = SampleInterval()
         self._layer.reset(self.filter.tank)
         if self._compiled is not None:
             self._compiled.reset(self.filter.tank)
         self.diagnostics = empty_diagnostics(self.diagnostics.beta.size, self.m)
-
-    def _elapsed(self, t: float) -> float | None:
-        """The time since the last step's sample [s], or None (the first step, or a clock that did not
-        advance: the layer then books ``Ts``)."""
-        last, self._t_last = self._t_last, t
-        return t - last if last is not None and t > last else None
 
     def step(self, obs: VICObservation) -> VICCommand:
         """One control period: the passivity filter (4.23)-(4.34), then the laws (4.5)-(4.8).
@@ -355,7 +349,7 @@ class VariableImpedanceTeleop:
         t0 = time.perf_counter()
         K_f_d, D_f_d = self.profile(obs.follower.x, obs.t)
         t1 = time.perf_counter()
-        h = self._elapsed(obs.t)
+        h = self._interval(obs.t)
         booked = leader_port_energy(obs)
         r, a = self._compiled.run(obs, K_f_d, D_f_d, self.Ts if h is None else h, booked)  # type: ignore[union-attr]
         t2 = time.perf_counter()
@@ -404,7 +398,7 @@ class VariableImpedanceTeleop:
             damping_limit if self._layer_on else None,
             obs.beta4_limit,
         )
-        tank = self._layer.observe(L, F, storage, self._elapsed(obs.t), leader_port_energy(obs))
+        tank = self._layer.observe(L, F, storage, self._interval(obs.t), leader_port_energy(obs))
         if self._layer_on:  # the filter's budget is the observed tank (a debt when negative)
             self.filter.tank = tank
         # the follower law (4.7)-(4.8) runs on the reference state the storage (4.11) and omega

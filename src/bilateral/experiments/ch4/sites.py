@@ -8,7 +8,7 @@ from typing import Any
 
 import numpy as np
 
-from bilateral.control.impedance.layer import RobotPortObserver
+from bilateral.control.impedance.layer import RobotPortObserver, SampleInterval
 from bilateral.control.impedance.vic import VICCommand, VICObservation
 from bilateral.experiments.ch4.delay import Ch4DelayScenario, delayed_vic, scheme_results, summarise_runs
 from bilateral.experiments.ch4.energy import flag_generation
@@ -45,13 +45,12 @@ class Ch4Sites:
         self.Ts, self.n_periods = sc.sim.Ts, self.setup.n
         self._held: Any = None
         self.port = RobotPortObserver(self.Ts, self.controller.layer.count_friction)
-        self._t_last: float | None = None
+        self._interval = SampleInterval()
         self._booked: float | None = None  # the newest leader booking that arrived
 
     def leader_state(self, obs: VICObservation, signals: dict[str, Any]) -> Payload:
         L = obs.leader
-        last, self._t_last = self._t_last, obs.t
-        self.port.observe(L, obs.t - last if last is not None and obs.t > last else None)
+        self.port.observe(L, self._interval(obs.t))
         out: Payload = {k: np.asarray(getattr(L, k)) for k in TERMS}
         out.update(U=np.array(L.U), f_h=np.asarray(signals["f_h"]), E=np.array(signals["E_leader"]),
                    E_port=np.array(self.port.energy))  # fmt: skip
@@ -117,7 +116,7 @@ class Ch4DelaySites(Ch4Sites):
         self.Ts, self.n_periods = sc.sim.Ts, self.setup.n
         self.name = sc.channel.scheme
         self.port = RobotPortObserver(self.Ts)  # (sent, not used: the scheme observes the leader itself)
-        self._t_last = self._booked = None
+        self._interval, self._booked = SampleInterval(), None
 
     def leader_state(self, obs: VICObservation, signals: dict[str, Any]) -> Payload:
         h = self.leader_half
