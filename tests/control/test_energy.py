@@ -46,42 +46,11 @@ def test_potential_energy_gradient_is_the_joint_gravity():
     np.testing.assert_allclose(grad, task_space_terms(p, q, np.zeros(3)).g_q, rtol=1e-7, atol=1e-9)
 
 
-@pytest.mark.parametrize("friction", [False, True])
-def test_robot_port_observer_matches_the_simulated_port_energy(rng, friction):
-    """Drive the leader by held random torques with the operator's hand on it; the observer (joint
-    state, model energy, held torque) recovers the hand's port energy the simulator integrates,
-    and with joint friction stays below it (the friction bound is a lower bound).
-    Catches: a dropped stored-energy term, the friction bound with the wrong sign."""
-    leader = omega7_like() if friction else replace(omega7_like(), joint_damping=(0.0, 0.0, 0.0))
-    x0 = np.array([-0.01, 0.0, 0.0])
-    target = lambda t: (x0 + 0.01 * np.array([np.sin(5 * t), np.cos(3 * t) - 1, np.sin(2 * t)]), np.zeros(3))  # noqa: E731
-    system = TeleopSystem3DoF(
-        leader, leader, lambda x, xd: np.zeros(3), HandImpedance(200.0, 8.0), target, 0.002, 0.0005, [0.16, 0, 0]
-    )
-    system.reset(x0, x0)
-    obs = RobotPortObserver(0.002)
-    for _ in range(500):
-        o = system.observe()
-        obs.observe(o.leader)
-        tau = o.leader.g_q + 0.02 * rng.standard_normal(3)
-        obs.hold(tau)
-        system.advance(VICCommand(np.zeros(3), np.zeros(3), tau, o.follower.g_q))
-    obs.observe(system.observe().leader)
-    true = system.E_port[0]
-    if friction:
-        assert obs.energy <= true + 1e-9
-        assert obs.energy >= true - 0.2 * abs(true) - 1e-6
-    else:
-        assert obs.energy == pytest.approx(true, rel=1e-5, abs=1e-8)
-
-
-def test_a_skipped_period_books_the_friction_bound_over_its_real_length(rng):
-    """Every fourth sample is skipped (the loop overran: the torque is held for two periods and the
-    next sample comes ``2 Ts`` later). Given the real interval, the observer stays below the port
-    energy the simulator integrates. Mutation caught: the friction bound over the nominal ``Ts``
-    (``dq' B dq / Ts`` for an increment made over ``2 Ts``: more friction booked than the arm can
-    have dissipated, and the observed energy above the true one)."""
-    leader = omega7_like()
+def observe_held_torques(rng, leader, n: int, skip_every: int = 0) -> tuple[float, float]:
+    """Drive the leader by held random torques with the operator's hand on it for ``n`` periods and
+    book its port with a :class:`RobotPortObserver`; with ``skip_every = k``, the period after every
+    ``k``-th is skipped (the torque held for two periods, the next sample ``2 Ts`` later, the real
+    interval given). Returns the observed and the simulated port energy [J]."""
     x0 = np.array([-0.01, 0.0, 0.0])
     target = lambda t: (x0 + 0.01 * np.array([np.sin(5 * t), np.cos(3 * t) - 1, np.sin(2 * t)]), np.zeros(3))  # noqa: E731
     system = TeleopSystem3DoF(
@@ -90,19 +59,45 @@ def test_a_skipped_period_books_the_friction_bound_over_its_real_length(rng):
     system.reset(x0, x0)
     obs = RobotPortObserver(0.002)
     h = None
-    for k in range(600):
+    for k in range(n):
         o = system.observe()
         obs.observe(o.leader, h)
         tau = o.leader.g_q + 0.02 * rng.standard_normal(3)
         obs.hold(tau)
         cmd = VICCommand(np.zeros(3), np.zeros(3), tau, o.follower.g_q)
         system.advance(cmd)
-        h = 0.002
-        if k % 4 == 3:  # the next period is skipped: the same torque, no sample
-            system.advance(cmd)
-            h = 0.004
+        if skip_every:
+            h = 0.002
+            if k % skip_every == skip_every - 1:  # the next period is skipped: the same torque, no sample
+                system.advance(cmd)
+                h = 0.004
     obs.observe(system.observe().leader, h)
-    assert obs.energy <= system.E_port[0] + 1e-9
+    return obs.energy, system.E_port[0]
+
+
+@pytest.mark.parametrize("friction", [False, True])
+def test_robot_port_observer_matches_the_simulated_port_energy(rng, friction):
+    """Drive the leader by held random torques with the operator's hand on it; the observer (joint
+    state, model energy, held torque) recovers the hand's port energy the simulator integrates,
+    and with joint friction stays below it (the friction bound is a lower bound).
+    Catches: a dropped stored-energy term, the friction bound with the wrong sign."""
+    leader = omega7_like() if friction else replace(omega7_like(), joint_damping=(0.0, 0.0, 0.0))
+    observed, true = observe_held_torques(rng, leader, 500)
+    if friction:
+        assert observed <= true + 1e-9
+        assert observed >= true - 0.2 * abs(true) - 1e-6
+    else:
+        assert observed == pytest.approx(true, rel=1e-5, abs=1e-8)
+
+
+def test_a_skipped_period_books_the_friction_bound_over_its_real_length(rng):
+    """Every fourth sample is skipped (the loop overran: the torque is held for two periods and the
+    next sample comes ``2 Ts`` later). Given the real interval, the observer stays below the port
+    energy the simulator integrates. Mutation caught: the friction bound over the nominal ``Ts``
+    (``dq' B dq / Ts`` for an increment made over ``2 Ts``: more friction booked than the arm can
+    have dissipated, and the observed energy above the true one)."""
+    observed, true = observe_held_torques(rng, omega7_like(), 600, skip_every=4)
+    assert observed <= true + 1e-9
 
 
 def adversarial_run(rng, protect: bool, m=0.1, n=4000):

@@ -254,7 +254,7 @@ class Endpoint:
             When it arrived [ns since the epoch].
         lazy : bool
             Leave the body of a STATE or COMMAND undecoded (its payload a :class:`Undecoded`, for
-            :meth:`decode`): a loop that uses only the newest of several arrivals decodes only that
+            :meth:`take`): a loop that uses only the newest of several arrivals decodes only that
             one (a backlog of dozens costs a tag check each, not a decode each). The tag and the
             sequence number are checked here all the same.
 

@@ -181,7 +181,7 @@ class Message:
 @dataclass(frozen=True, slots=True)
 class Undecoded:
     """An authenticated STATE or COMMAND's ``body`` (memoryview: the bytes between the header and the
-    tag), not decoded yet (:meth:`~bilateral.runtime.endpoint.Endpoint.decode`)."""
+    tag), not decoded yet (:meth:`~bilateral.runtime.endpoint.Endpoint.take`)."""
 
     body: memoryview
 
