@@ -66,6 +66,7 @@ import numpy as np
 
 from bilateral.errors import InfeasibleError, InputError, ShapeError
 from bilateral.learning.box import ParameterBox, box_contains, clipped_bounds
+from bilateral.learning.sml_kernel import aged_rhs, clip_update, lms_step, push_delta, settle
 from bilateral.models.uncertain import UncertainAffineModel
 from bilateral.sets.polytope import Polytope
 from bilateral.validation import as_array, check_positive
@@ -157,6 +158,9 @@ class SMLUpdate:
     empty: bool
 
 
+_UPDATES = {(c, e): SMLUpdate(c, e) for c in (False, True) for e in (False, True)}  # (immutable: shared)
+
+
 class SetMembershipLearner:
     """Moving-window set-membership learning, (3.36)-(3.43), with a box or a hypercube.
 
@@ -210,25 +214,34 @@ class SetMembershipLearner:
         else:
             self.initial_box = ParameterBox(lo.copy(), hi.copy(), self.scale)
         """The set :meth:`reset` starts from (``Theta_0``'s bounding box, or the cube around it)."""
-        q = disturbance.H.shape[0]
-        self._rows_H = np.empty((theta0.H.shape[0] + settings.window * q, p))
+        q, n0 = disturbance.H.shape[0], theta0.H.shape[0]
+        # Theta_0's rows, then the window of Delta sets in place, oldest first (sml_kernel.push_delta)
+        self._rows_H = np.empty((n0 + settings.window * q, p))
         self._rows_h = np.empty(self._rows_H.shape[0])
-        self._rows_H[: theta0.H.shape[0]] = theta0.H
-        self._rows_h[: theta0.H.shape[0]] = theta0.h
+        self._rows_H[:n0], self._rows_h[:n0] = theta0.H, theta0.h
+        self._n0, self._q = n0, q
+        self._scratch = np.empty(self._rows_h.size + 4)  # relaxed right-hand sides, then a bounding box
+        self._H_D, self._h_D = np.ascontiguousarray(disturbance.H, dtype=float), disturbance.h.astype(float)
+        self._grow = 0.5 * settings.inflation * self.scale  # per update and side, parameter units
+        self._initial = np.concatenate([self.initial_box.lower, self.initial_box.upper])
+        self._terms = (np.empty((model.n_x, p)), np.empty(model.n_x))
         self._bounds = np.empty(2 * p)
         self.reset()
-        if settings.box_method == "clip":  # load the compiled kernel now, not inside the first update
+        if settings.box_method == "clip":  # load the compiled kernels now, not inside the first update
             self.feasible_box()
+            x0 = np.zeros(model.n_x)
+            self.update(x0, np.zeros(model.B.shape[1]), 0.0, x0)
+            self.reset()
 
     def reset(self) -> None:
         """Forget the data: back to :attr:`initial_box`, empty window, counters at zero."""
         self.box = self.initial_box
-        self._window: list[tuple[np.ndarray, np.ndarray]] = []
+        self._count = 0  # sets in the window
         self.n_empty = 0
         self.n_updates = 0
         self.n_rejected = 0
-        self._pending: tuple[np.ndarray, np.ndarray] | None = None  # the last transition's _rows
-        self.last_update = SMLUpdate(False, False)
+        self._pending: tuple[np.ndarray, np.ndarray] | None = None  # the last transition's terms
+        self.last_update = _UPDATES[False, False]
 
     def delta_set(self, x: np.ndarray, u: np.ndarray, f_h: float, x_next: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(H_Delta (q, p), h_Delta (q,))`` of (3.41) for one transition.
@@ -249,12 +262,11 @@ class SetMembershipLearner:
         return P
 
     def _aged_window(self) -> list[tuple[np.ndarray, np.ndarray]]:
-        """The window's sets, each relaxed by the drift the inflation allows since it was taken."""
-        if self.settings.inflation <= 0.0:
-            return self._window
-        step = 0.5 * self.settings.inflation * self.scale
-        n = len(self._window)
-        return [(H, h + (n - 1 - j) * (np.abs(H) @ step)) for j, (H, h) in enumerate(self._window)]
+        """The window's sets ``(H, h)``, oldest first, each relaxed by the drift the inflation allows since
+        it was taken."""
+        H, h = self._stacked_rows()
+        n0, q = self._n0, self._q
+        return [(H[n0 + j * q : n0 + (j + 1) * q], h[n0 + j * q : n0 + (j + 1) * q]) for j in range(self._count)]
 
     def feasible_box(
         self, extra: tuple[np.ndarray, np.ndarray] | None = None, method: str | None = None
@@ -280,13 +292,13 @@ class SetMembershipLearner:
             return None
 
     def _stacked_rows(self) -> tuple[np.ndarray, np.ndarray]:
-        """The rows of ``Theta_0`` and of the window, written into preallocated arrays."""
-        end = self.theta0.H.shape[0]
-        for H, h in self._aged_window():
-            self._rows_H[end : end + len(h)] = H
-            self._rows_h[end : end + len(h)] = h
-            end += len(h)
-        return self._rows_H[:end], self._rows_h[:end]
+        """The rows of ``Theta_0`` and of the window (views of the learner's buffers; the right-hand
+        sides relaxed for the inflation, :func:`~bilateral.learning.sml_kernel.aged_rhs`)."""
+        end = self._n0 + self._count * self._q
+        if self.settings.inflation <= 0.0:
+            return self._rows_H[:end], self._rows_h[:end]
+        aged_rhs(self._rows_H, self._rows_h, self._n0, self._count, self._q, self._grow, self._scratch)
+        return self._rows_H[:end], self._scratch[:end]
 
     def candidate_box(
         self, x: np.ndarray, u: np.ndarray, f_h: float, x_next: np.ndarray, method: str | None = None
@@ -301,14 +313,6 @@ class SetMembershipLearner:
             As in :meth:`feasible_box`.
         """
         return self.feasible_box(self.delta_set(x, u, f_h, x_next), method)
-
-    def _inflated(self) -> ParameterBox:
-        """The current set enlarged by ``inflation`` on every side, kept inside the initial set."""
-        grow = 0.5 * self.settings.inflation * self.scale
-        b0 = self.initial_box
-        return ParameterBox(
-            np.maximum(self.box.lower - grow, b0.lower), np.minimum(self.box.upper + grow, b0.upper), self.scale
-        )
 
     def update(
         self,
@@ -329,69 +333,57 @@ class SetMembershipLearner:
             when the caller has them already: each transition's terms are computed once, whichever
             learner asks.
         """
-        rows = self._rows(x, u, f_h, x_next, terms)
+        D, r = terms if terms is not None else self.model.transition_terms(x, u, f_h, x_next, self._terms)
         if not self.settings.outlier_rejection:
-            return self._apply(rows)
-        pending, self._pending = self._pending, rows
+            return self._apply(D, r)
+        pending, self._pending = self._pending, (D.copy(), r.copy())
         if pending is None:
-            self.last_update = SMLUpdate(False, False)
+            self.last_update = _UPDATES[False, False]
             return self.last_update
-        if self._consistent(pending, rows):
-            return self._apply(pending)
+        if self._consistent(pending, self._pending):
+            return self._apply(*pending)
         self.n_rejected += 2  # the spiked sample is shared by both transitions
         self._pending = None
-        self.last_update = SMLUpdate(False, False)
+        self.last_update = _UPDATES[False, False]
         return self.last_update
 
-    def _rows(
-        self, x: np.ndarray, u: np.ndarray, f_h: float, x_next: np.ndarray, terms: tuple | None
-    ) -> tuple[np.ndarray, np.ndarray]:
-        """``(-H_D D_x(x) (q, p), H_D residual (q,))``: what (3.41) and the consistency test need of one
-        transition (its Delta set is ``(first, h_D - second)``)."""
-        H_D = self.disturbance.H
-        D, r = terms if terms is not None else self.model.transition_terms(x, u, f_h, x_next)
-        return -H_D @ D, H_D @ r
-
     def _consistent(self, a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> bool:
-        """Do the two transitions' parameter sets (their :meth:`_rows`), with ``consistency_factor * D``,
-        meet in the set?"""
+        """Do the two transitions' parameter sets (from their terms ``(D_x, residual)``), with
+        ``consistency_factor * D``, meet in the set?"""
         g = self.settings.consistency_factor
-        h_D = self.disturbance.h
-        H = np.vstack([self.theta0.H, a[0], b[0]])
-        h = np.concatenate([self.theta0.h, g * h_D - a[1], g * h_D - b[1]])
+        H_D, h_D = self._H_D, self._h_D
+        H = np.vstack([self.theta0.H, -H_D @ a[0], -H_D @ b[0]])
+        h = np.concatenate([self.theta0.h, g * h_D - H_D @ a[1], g * h_D - H_D @ b[1]])
         if self.settings.box_method == "clip":
             return bool(clipped_bounds(self.box.lower, self.box.upper, H, h, np.empty(4)))
         return not Polytope(H, h).intersect(self.box.as_polytope()).is_empty()
 
-    def _apply(self, rows: tuple[np.ndarray, np.ndarray]) -> SMLUpdate:
-        start = self.box
-        self._window.append((rows[0], self.disturbance.h - rows[1]))  # the Delta set (3.41)
-        if len(self._window) > self.settings.window:
-            self._window.pop(0)
+    def _apply(self, D: np.ndarray, r: np.ndarray) -> SMLUpdate:
+        """Add the transition with terms ``D, r`` to the window and settle the new set
+        (:mod:`~bilateral.learning.sml_kernel`: in one compiled call for ``box_method = "clip"``)."""
+        s, box, out = self.settings, self.box, self._bounds
         self.n_updates += 1
-        bounds = self.feasible_box()
-        empty = bounds is None
-        if bounds is None:
-            self._window.pop()  # the newest data are the ones that made it empty
-            self.n_empty += 1
+        cube = s.shape == "cube"
+        if s.box_method == "clip":
+            self._count, empty, changed = clip_update(
+                D, r, self._H_D, self._h_D, self._rows_H, self._rows_h, self._scratch, self._n0, self._count,
+                s.window, box.lower, box.upper, self._initial, self.scale, cube, self._grow, out,
+            )  # fmt: skip
         else:
-            self.box = self._shrunk(*bounds)
-        if self.settings.inflation > 0.0:  # the parameter may move before the next data: cover it
-            self.box = self._inflated()
-        self.last_update = SMLUpdate(not self.box.same(start), empty)
+            self._count = push_delta(
+                D, r, self._H_D, self._h_D, self._rows_H, self._rows_h, self._n0, self._count, s.window
+            )
+            bounds = self.feasible_box()
+            empty = bounds is None
+            self._count -= empty  # the newest data are the ones that made it empty
+            found = np.zeros(out.size) if bounds is None else np.concatenate(bounds)
+            changed = settle(not empty, found, box.lower, box.upper, self._initial, self.scale, cube, self._grow, out)
+        self.n_empty += empty
+        if changed:
+            p = out.size // 2
+            self.box = ParameterBox(out[:p].copy(), out[p:].copy(), self.scale)
+        self.last_update = _UPDATES[bool(changed), bool(empty)]
         return self.last_update
-
-    def _shrunk(self, lo: np.ndarray, hi: np.ndarray) -> ParameterBox:
-        """The new set from the bounding box ``[lo, hi]`` of the feasible set (inside the current one)."""
-        prev = self.box
-        if self.settings.shape == "box":
-            new = ParameterBox(np.maximum(lo, prev.lower), np.minimum(hi, prev.upper), self.scale)
-            return prev if new.same(prev) else new
-        lo_n, hi_n = lo / self.scale, hi / self.scale
-        c_prev = prev.center / self.scale
-        eta = min(float(np.max(hi_n - lo_n)), prev.eta)
-        c = np.clip(0.5 * (lo_n + hi_n), c_prev - 0.5 * (prev.eta - eta), c_prev + 0.5 * (prev.eta - eta))
-        return ParameterBox.cube(c * self.scale, eta, self.scale) if eta < prev.eta else prev
 
 
 class LMSEstimator:
@@ -440,10 +432,8 @@ class LMSEstimator:
             (:meth:`SetMembershipLearner.update`).
         """
         D, r = terms if terms is not None else self.model.transition_terms(x, u, f_h, x_next)
-        err = r - D @ self.theta_hat
-        step = self.settings.gain / (self.settings.eps + float((D * D).sum()))
-        theta = self.theta_hat + step * (D.T @ err)
-        if box is not None:  # (np.clip's result, without its overhead)
-            theta = np.minimum(np.maximum(theta, box.lower), box.upper)
-        self.theta_hat = theta
+        theta, s = np.empty_like(self.theta_hat), self.settings
+        lo, hi = (box.lower, box.upper) if box is not None else (theta, theta)
+        lms_step(D, r, self.theta_hat, s.gain, s.eps, lo, hi, box is not None, theta)
+        self.theta_hat = theta  # a new array: an estimate handed out is never written
         return theta

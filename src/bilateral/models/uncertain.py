@@ -18,13 +18,55 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from bilateral.errors import ShapeError
 from bilateral.models.teleop1dof import TeleopParams, continuous_matrices, discretize
 from bilateral.validation import as_array
 
-__all__ = ["UncertainAffineModel"]
+__all__ = ["UncertainAffineModel", "transition_terms_into"]
+
+
+@numba.njit(cache=True, nogil=True)
+def transition_terms_into(
+    A_0: np.ndarray,
+    A_theta: np.ndarray,
+    B: np.ndarray,
+    E: np.ndarray,
+    x: np.ndarray,
+    u: np.ndarray,
+    f_h: float,
+    x_next: np.ndarray,
+    D: np.ndarray,
+    r: np.ndarray,
+) -> None:
+    """Write ``D_x(x) = [A_1 x, ..., A_p x]`` (3.8) into ``D (n, p)`` and ``x+ - A_0 x - B u - E f_h``
+    (3.39) into ``r (n,)``.
+
+    Parameters
+    ----------
+    A_0, A_theta, B, E : (n, n), (p, n, n), (n, m), (n,) array
+        The model (3.5)-(3.9).
+    x, u, f_h, x_next : (n,) array, (m,) array, float, (n,) array
+        One transition.
+    D, r : (n, p), (n,) array
+        Written in place.
+    """
+    n, p, m = A_0.shape[0], A_theta.shape[0], B.shape[1]
+    for i in range(n):
+        for k in range(p):
+            s = 0.0
+            for j in range(n):
+                s += A_theta[k, i, j] * x[j]
+            D[i, k] = s
+        s = 0.0
+        for j in range(n):
+            s += A_0[i, j] * x[j]
+        t = 0.0
+        for j in range(m):
+            t += B[i, j] * u[j]
+        r[i] = x_next[i] - s - (t + E[i] * f_h)
 
 
 @dataclass(frozen=True)
@@ -121,17 +163,27 @@ class UncertainAffineModel:
         return x_next - self.A_0 @ x - (self.B @ u + self.E * f_h)
 
     def transition_terms(
-        self, x: np.ndarray, u: np.ndarray, f_h: float, x_next: np.ndarray
+        self,
+        x: np.ndarray,
+        u: np.ndarray,
+        f_h: float,
+        x_next: np.ndarray,
+        out: tuple[np.ndarray, np.ndarray] | None = None,
     ) -> tuple[np.ndarray, np.ndarray]:
         """``(D_x(x) (n, p), residual (n,))`` of one transition: all the learners need of it
-        (:meth:`D_x`, :meth:`residual`).
+        (:meth:`D_x`, :meth:`residual`), computed by the compiled :func:`transition_terms_into`.
 
         Parameters
         ----------
         x, u, f_h, x_next : (n,) array, (m,) array, float, (n,) array
-            One transition: state, command [N], human force [N] and the measured successor state.
+            One transition: state, command [N], human force [N] and the measured successor state
+            (float arrays).
+        out : ((n, p) array, (n,) array), optional
+            Buffers to write the two into (returned); new arrays when absent.
         """
-        return self.D_x(x), self.residual(x, u, f_h, x_next)
+        D, r = out if out is not None else (np.empty((self.n_x, self.n_theta)), np.empty(self.n_x))
+        transition_terms_into(self.A_0, self.A_theta, self.B, self.E, x, u, f_h, x_next, D, r)
+        return D, r
 
     def step(self, theta: np.ndarray, x: np.ndarray, u: np.ndarray, f_h: float, d: np.ndarray) -> np.ndarray:
         """The successor ``x+`` (3.5)-(3.9) for the parameter offset ``theta`` and disturbance ``d``.

@@ -229,6 +229,7 @@ class AdaptiveTubeMPC:
         self.sml = SetMembershipLearner(model, design.theta0, design.disturbance, self.sml_settings, design.scale)
         self.lms = LMSEstimator(model, self.sml.box.center, self.lms_settings)
         self.n = 3 * settings.N + 3
+        self._terms = (np.empty((model.n_x, model.n_theta)), np.empty(model.n_x))
         s = settings
         self._builder = TubeBuilder(
             model, design, s.N, self.Q, self.R, self.P, s.regularisation, s.terminal_cost, s.solver, self.lms.theta_hat
@@ -384,7 +385,7 @@ class AdaptiveTubeMPC:
         use_sml, use_lms = sml.enabled and t >= sml.start, lms.enabled and t >= lms.start
         if not (use_sml or use_lms):
             return False, False
-        terms = self.model.transition_terms(x_p, u_p, f_p, x)  # D_x (3.8), residual (3.39): once for both
+        terms = self.model.transition_terms(x_p, u_p, f_p, x, self._terms)  # (3.8), (3.39): once for both
         if use_sml:
             upd = self.sml.update(x_p, u_p, f_p, x, terms)
             changed, empty = upd.changed, upd.empty
