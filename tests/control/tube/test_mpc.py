@@ -50,13 +50,14 @@ def test_fallback_applies_the_shifted_plan_then_the_terminal_law(sim1):
     obs = np.array([0.001, 0.0, 0.001, 0.0, 2.0])
     ctrl.step(obs)
     xi = ctrl.last_xi
-    assert ctrl.diagnostics.ok
+    assert ctrl.diagnostics.ok and ctrl.diagnostics.solver_flag == 1
     bad = np.array([0.5, 5.0, 0.2, 5.0, 30.0])  # far beyond the position limit: no admissible input
     K = ctrl.design.K
     applied = []
     for _ in range(8):
         u = ctrl.step(bad)
         assert ctrl.diagnostics.fallback and not ctrl.diagnostics.ok
+        assert ctrl.diagnostics.solver_flag == -1  # DAQP's own verdict, infeasible
         applied.append(u - K @ bad[:4])
     N = 5
     for k in range(1, N):

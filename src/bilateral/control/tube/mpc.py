@@ -131,6 +131,8 @@ class TubeDiagnostics:
         The applied ``v`` is the fallback (the shifted plan, then its terminal input).
     status : str
         Solver status (``"optimal"``, ``"infeasible"``, ``"failed"``, or ``"not run"``).
+    solver_flag : int
+        The solver's own exit code (DAQP: 1 optimal, -1 infeasible, -4 iteration limit, ...).
     solve_time_us : float
         Solver update + solve time [us].
     s_bar : float
@@ -167,6 +169,7 @@ class TubeDiagnostics:
     ok: bool
     fallback: bool
     status: str
+    solver_flag: int
     solve_time_us: float
     s_bar: float
     rho: float
@@ -397,8 +400,7 @@ class AdaptiveTubeMPC:
         cur = self._swap.current
         self._swap.request(lambda pid: self._builder.build(pid, box, th, cur, prime), due, (box, th), now)
 
-    def _learner_set(self) -> tuple[ParameterBox, tuple, tuple]:
-        """The learner's set and its bounds as plain numbers (converted once per new set)."""
+    def _learner_set(self) -> tuple[ParameterBox, tuple, tuple]:  # its bounds as plain numbers, once per set
         box = self.sml.box
         if box is not self._seen[0]:
             self._seen = (box, tuple(box.lower.tolist()), tuple(box.upper.tolist()))
@@ -451,8 +453,7 @@ class AdaptiveTubeMPC:
         """
         obs = self._check(obs)
         x, f_h = obs[:4], float(obs[4])
-        sw = self._swap
-        sw.begin()
+        (sw := self._swap).begin()
         try:
             k = self._k
             rows_before = id(sw.current.rows)  # (no reference: a replaced problem is released off the step)
@@ -486,7 +487,7 @@ class AdaptiveTubeMPC:
             self._eta_of = (box, box.eta)
         changed, empty, rebuilt, requested, forced = flags
         return TubeDiagnostics(
-            ok=sol.ok, fallback=not sol.ok, status=sol.status, solve_time_us=sol.solve_time * 1e6, s_bar=s_bar,
+            ok=sol.ok, fallback=not sol.ok, status=sol.status, solver_flag=sol.raw_status, solve_time_us=sol.solve_time * 1e6, s_bar=s_bar,
             rho=p.rows.rho, eta_qp=p.eta, sml_changed=changed, sml_empty=empty, rebuilt=rebuilt,
             eta=self._eta_of[1], problem_id=p.id, swapped=swapped, rebuild_requested=requested,
             rebuild_forced=forced, set_lower=box.lower, set_upper=box.upper, used_lower=used.lower,

@@ -11,6 +11,7 @@ with the sign that pushes the follower toward the constraint.
 from __future__ import annotations
 
 import math
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any, ClassVar, Literal
@@ -309,6 +310,7 @@ def _run_summary(sc: Ch3Scenario, traj: Trajectory) -> dict[str, Any]:
         "n_infeasible": int(np.sum(status == "infeasible")),
         "n_solver_failures": int(np.sum((~ok) & (status != "infeasible"))),
         "n_fallback": int(np.sum(traj["fallback"])),
+        "solver_exit_flags": {str(f): n for f, n in Counter(traj["solver_flag"][~ok].tolist()).items()},
         "n_rebuilds": int(np.sum(traj["rebuilt"])),
         "n_swaps": int(np.sum(traj["swapped"])),
         "n_rebuild_requests": int(np.sum(traj["rebuild_requested"])),
