@@ -2,13 +2,21 @@
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 
 import numpy as np
 
 from bilateral.errors import ConfigError, InputError, NonFiniteError, NotPSDError, ShapeError
 
-__all__ = ["as_array", "as_weight_matrix", "check_integer_multiple", "check_names", "check_positive"]
+__all__ = [
+    "as_array",
+    "as_weight_matrix",
+    "check_integer_multiple",
+    "check_names",
+    "check_observation",
+    "check_positive",
+]
 
 
 def as_array(
@@ -149,3 +157,33 @@ def check_integer_multiple(field: str, period: float, step: float) -> int:
             f"integration step {step:g} s (ratio {ratio:.6g})",
         )
     return int(n)
+
+
+def check_observation(value: object, n: int, names: Sequence[str] | None = None) -> np.ndarray:
+    """A controller's observation as a float array ``(n,)``, checked once per step.
+
+    Raises :class:`~bilateral.errors.InputError` (not numbers), :class:`~bilateral.errors.ShapeError`
+    (another shape) or :class:`~bilateral.errors.NonFiniteError` naming ``observation[i]`` (and
+    ``names[i]``) for a NaN or infinite entry.
+
+    Parameters
+    ----------
+    value : array_like
+        The observation.
+    n : int
+        Its length.
+    names : sequence of str, optional
+        The entries' names, for the messages.
+    """
+    try:
+        x = np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        raise InputError("observation", f"expected a ({n},) array of numbers, got {type(value).__name__}") from None
+    if x.shape != (n,):
+        raise ShapeError("observation", f"expected shape ({n},), got {x.shape}")
+    # x'x is not finite if any entry is NaN or infinite (or huge): then look closer
+    if not math.isfinite(x @ x) and not np.isfinite(x).all():
+        i = int(np.flatnonzero(~np.isfinite(x))[0])
+        label = f"observation[{i}]" + (f" ({names[i]})" if names is not None else "")
+        raise NonFiniteError(label, f"is {x[i]}")
+    return x

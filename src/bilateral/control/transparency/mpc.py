@@ -64,9 +64,9 @@ from bilateral.control.transparency.condensing import (
     stacked_performance,
 )
 from bilateral.control.transparency.constraints import MixedConstraints
-from bilateral.errors import InputError, NonFiniteError, ShapeError
+from bilateral.errors import InputError, ShapeError
 from bilateral.models.teleop1dof import STATE_NAMES, LinearTeleopModel
-from bilateral.validation import as_weight_matrix, check_positive
+from bilateral.validation import as_weight_matrix, check_observation, check_positive
 
 MPCObservation = np.ndarray
 """What :meth:`TransparencyMPC.step` takes: the measured state ``x = [x_l, xd_l, x_f, xd_f, f_h]``
@@ -380,17 +380,7 @@ class TransparencyMPC:
 
     # ------------------------------------------------------------------ online
     def _check(self, x: object) -> np.ndarray:
-        try:
-            x = np.asarray(x, dtype=float)
-        except (TypeError, ValueError):
-            raise InputError("observation", f"expected a (5,) array of numbers, got {type(x).__name__}") from None
-        if x.shape != (self.model.n_x,):
-            raise ShapeError("observation", f"expected shape ({self.model.n_x},), got {x.shape}")
-        # x'x is not finite if any entry is NaN or infinite (or huge): then look closer
-        if not math.isfinite(x @ x) and not np.isfinite(x).all():
-            i = int(np.flatnonzero(~np.isfinite(x))[0])
-            raise NonFiniteError(f"observation[{i}] ({STATE_NAMES[i]})", f"is {x[i]}")
-        return x
+        return check_observation(x, self.model.n_x, STATE_NAMES)
 
     def _vectors(self, qp: CondensedQP, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         f = qp.F_x @ x

@@ -3,7 +3,8 @@
 :mod:`bilateral.control.tube.problem` states what the rows and the cost are; these
 kernels write them with plain loops over the horizon (the blocks are a few
 numbers wide), so that a rebuild after an SML update costs tens of microseconds
-instead of the hundreds that many small NumPy operations take. The tests check
+instead of the hundreds that many small NumPy operations take. :func:`qp_vectors`
+writes each step's ``f`` and ``b`` into the problem's buffers. The tests check
 them against the NumPy formulas of the module docstring, written out again.
 """
 
@@ -12,7 +13,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-__all__ = ["assemble_cost", "assemble_rows", "propagate"]
+__all__ = ["assemble_cost", "assemble_rows", "propagate", "qp_vectors"]
 
 
 @numba.njit(cache=True, nogil=True)
@@ -302,3 +303,43 @@ def assemble_cost(
     Fx = 2.0 * (WZ.T @ Zx + RU.T @ Ux)
     Ff = 2.0 * (WZ.T @ Zf + RU.T @ Uf)
     return H, Fx, Ff
+
+
+@numba.njit(cache=True, nogil=True)
+def qp_vectors(
+    Fx: np.ndarray,
+    Ff: np.ndarray,
+    b0: np.ndarray,
+    Bx: np.ndarray,
+    Bf: np.ndarray,
+    x0: np.ndarray,
+    f_h: float,
+    f: np.ndarray,
+    b: np.ndarray,
+) -> None:
+    """A step's QP vectors, ``f = Fx x0 + Ff f_h`` and ``b = b0 + Bx x0 + Bf f_h``, written into ``f, b``.
+
+    Parameters
+    ----------
+    Fx, Ff : (n, nx), (n,) array
+        The linear cost's dependence on the state and the human force.
+    b0, Bx, Bf : (m,), (m, nx), (m,) array
+        The right-hand side's constant part and dependences.
+    x0 : (nx,) array
+        The state.
+    f_h : float
+        The human force [N].
+    f, b : (n,), (m,) array
+        Written in place.
+    """
+    nx = x0.shape[0]
+    for i in range(Fx.shape[0]):
+        s = Ff[i] * f_h
+        for j in range(nx):
+            s += Fx[i, j] * x0[j]
+        f[i] = s
+    for i in range(Bx.shape[0]):
+        s = b0[i] + Bf[i] * f_h
+        for j in range(nx):
+            s += Bx[i, j] * x0[j]
+        b[i] = s

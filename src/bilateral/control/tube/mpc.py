@@ -35,7 +35,6 @@ the result with an unscaled cvxpy reference.
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -45,12 +44,12 @@ from bilateral.control.qp import QPSolution, QPStructure, solve_reference
 from bilateral.control.swap import ProblemSwap, RebuildMode, check_rebuild_mode
 from bilateral.control.tube.design import TubeDesign
 from bilateral.control.tube.problem import TubeCost, TubeRows
-from bilateral.control.tube.rebuild import RebuildRule, inside
+from bilateral.control.tube.rebuild import RebuildRule, SetFit
 from bilateral.control.tube.workspace import TubeBuilder, TubeProblem
-from bilateral.errors import InputError, NonFiniteError, ShapeError
+from bilateral.errors import InputError
 from bilateral.learning.sml import LMSEstimator, LMSSettings, ParameterBox, SetMembershipLearner, SMLSettings
 from bilateral.models.uncertain import UncertainAffineModel
-from bilateral.validation import as_weight_matrix, check_positive
+from bilateral.validation import as_weight_matrix, check_observation, check_positive
 
 TubeObservation = np.ndarray
 """What :meth:`AdaptiveTubeMPC.step` takes: ``[x_l, xd_l, x_f, xd_f, f_h]`` (5,) [m, m/s, m, m/s, N]."""
@@ -245,6 +244,7 @@ class AdaptiveTubeMPC:
             s.delay, s.rebuild_eta_ratio, tuple((s.theta_hat_tolerance * design.scale).tolist()),
             tuple(grow.tolist()), tuple(b0.lower.tolist()), tuple(b0.upper.tolist()), self.sml.scale,
         )  # fmt: skip
+        self._fit = SetFit(self._rule)
         self._seen: tuple = (None, (), ())
         self._eta_of: tuple = (None, 0.0)
         self._shifted = ShiftedPlan(2, settings.N)
@@ -366,18 +366,6 @@ class AdaptiveTubeMPC:
         return self._swap.current.solve(x0, f_h)
 
     # ------------------------------------------------------------- online
-    def _check(self, obs: object) -> np.ndarray:
-        try:
-            obs = np.asarray(obs, dtype=float)
-        except (TypeError, ValueError):
-            raise InputError("observation", f"expected a (5,) array of numbers, got {type(obs).__name__}") from None
-        if obs.shape != (5,):
-            raise ShapeError("observation", f"expected shape (5,), got {obs.shape}")
-        if not math.isfinite(obs @ obs) and not np.all(np.isfinite(obs)):  # a NaN or inf makes obs'obs so
-            i = int(np.flatnonzero(~np.isfinite(obs))[0])
-            raise NonFiniteError(f"observation[{i}]", "is not finite")
-        return obs
-
     def _learn(self, x: np.ndarray, t: float) -> tuple[bool, bool]:
         """Update SML and LMS from the previous transition: ``(set changed, data inconsistent)``."""
         if self._prev is None:
@@ -415,15 +403,15 @@ class AdaptiveTubeMPC:
         new_cost = self.lms_settings.enabled and rule.new_cost(th.tolist(), cur.theta_hat.tolist())
         th_new = th.copy() if new_cost else cur.theta_hat
         requested = False
-        if sw.pending is None and inside(lo, hi, cur.lower, cur.upper):  # (a set that left it: below)
-            new_rows = rule.new_rows(lo, hi, cur.lower, cur.upper)
+        fits, new_rows = self._fit(box, lo, hi, cur)
+        if sw.pending is None and fits:  # (a set that left it: below)
             if new_rows or new_cost:
                 prime = None if rule.delay == 0 else (x.copy(), f_h)
                 self._build(rule.lead(lo, hi) if new_rows else cur.box, th_new, k + rule.delay, prime)
                 requested = True
         p, swapped = sw.take(k)
         forced = False
-        if not inside(lo, hi, p.lower, p.upper):  # this step's rows must hold the learner's set: now
+        if not self._fit(box, lo, hi, p)[0]:  # this step's rows must hold the learner's set: now
             pending = sw.pending
             if pending is not None and box.within(pending[0]):
                 sw.land_now(k)
@@ -451,7 +439,7 @@ class AdaptiveTubeMPC:
         ShapeError, NonFiniteError
             Naming ``observation``.
         """
-        obs = self._check(obs)
+        obs = check_observation(obs, 5)
         x, f_h = obs[:4], float(obs[4])
         (sw := self._swap).begin()
         try:

@@ -16,12 +16,13 @@ learner has it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
 from bilateral.learning.box import ParameterBox
 
-__all__ = ["RebuildRule", "inside"]
+__all__ = ["RebuildRule", "SetFit", "inside"]
 
 Bounds = tuple[float, ...]
 
@@ -129,3 +130,40 @@ class RebuildRule:
         if any(b - a < self.ratio * (B - A) for a, b, A, B in zip(t_lo, t_hi, LO, HI)):
             return True
         return self.delay > 0 and self.inflating and not inside(*self.ahead(lo, hi, self.delay), LO, HI)
+
+
+class SetFit:
+    """Whether the learner's set lies in a problem's set, and whether it asks for new rows there
+    (:meth:`RebuildRule.new_rows`), remembered for the last set and problem asked about: both change a
+    few times per run, and every step asks.
+
+    Parameters
+    ----------
+    rule : RebuildRule
+        The controller's rule.
+    """
+
+    def __init__(self, rule: RebuildRule) -> None:
+        self.rule = rule
+        self._key: tuple[Any, Any] = (None, None)
+        self._value = (False, False)
+
+    def __call__(self, box: ParameterBox, lo: Bounds, hi: Bounds, problem: Any) -> tuple[bool, bool]:
+        """``(inside, new rows)`` for the learner's ``box`` (bounds ``lo, hi``) and a problem with plain
+        bounds ``lower, upper``.
+
+        Parameters
+        ----------
+        box : ParameterBox
+            The learner's set (its identity is the key: the learner makes a new one when it changes).
+        lo, hi : tuple of float
+            Its bounds.
+        problem : object
+            The problem, with ``lower`` and ``upper`` (immutable: its identity is the key).
+        """
+        if box is self._key[0] and problem is self._key[1]:
+            return self._value
+        fits = inside(lo, hi, problem.lower, problem.upper)
+        self._key = (box, problem)
+        self._value = (fits, fits and self.rule.new_rows(lo, hi, problem.lower, problem.upper))
+        return self._value

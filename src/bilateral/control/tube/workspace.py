@@ -22,6 +22,7 @@ import numpy as np
 from bilateral.control.qp import QPBackend, QPSolution, QPStructure, make_backend
 from bilateral.control.swap import Build
 from bilateral.control.tube.design import TubeDesign
+from bilateral.control.tube.kernels import qp_vectors
 from bilateral.control.tube.problem import TubeCost, TubeGeometry, TubeRows, constraint_rows, cost_matrices
 from bilateral.learning.box import ParameterBox
 from bilateral.models.uncertain import UncertainAffineModel
@@ -59,7 +60,10 @@ class TubeProblem:
         ``box``'s largest normalised side (derived).
     scaled : tuple of arrays
         ``f = Fx x0 + Ff f_h`` and ``b = b0 + Bx x0 + Bf f_h`` of the scaled QP: ``(Fx, Ff, b0, Bx, Bf)``
-        (derived).
+        (derived, C-contiguous).
+    work : tuple of arrays
+        The buffers ``(f (n,), b (m,))`` each solve writes its vectors into
+        (:func:`~bilateral.control.tube.kernels.qp_vectors`).
     """
 
     id: int
@@ -75,6 +79,7 @@ class TubeProblem:
     upper: tuple[float, ...] = field(init=False, repr=False)
     eta: float = field(init=False, repr=False)
     scaled: tuple[np.ndarray, ...] = field(init=False, repr=False)
+    work: tuple[np.ndarray, np.ndarray] = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         put = object.__setattr__  # derived once, read by every step
@@ -82,7 +87,9 @@ class TubeProblem:
         put(self, "upper", tuple(self.box.upper.tolist()))
         put(self, "eta", self.box.eta)
         Dc, r, c, rs = self.D * self.cost_scale, self.rows, self.cost, self.row_scale
-        put(self, "scaled", (Dc[:, None] * c.Fx, Dc * c.Ff, rs * r.b0, rs[:, None] * r.Bx, rs * r.Bf))
+        scaled = (Dc[:, None] * c.Fx, Dc * c.Ff, rs * r.b0, rs[:, None] * r.Bx, rs * r.Bf)
+        put(self, "scaled", tuple(np.ascontiguousarray(a, dtype=float) for a in scaled))
+        put(self, "work", (np.empty(self.D.size), np.empty(self.row_scale.size)))
 
     def vectors(self, x0: np.ndarray, f_h: float) -> tuple[np.ndarray, np.ndarray]:
         """Unscaled ``f (n,)`` and ``b (m,)`` at the state ``x0 (4,)`` and human force ``f_h`` [N]."""
@@ -90,8 +97,9 @@ class TubeProblem:
 
     def solve(self, x0: np.ndarray, f_h: float) -> tuple[QPSolution, np.ndarray]:
         """Solve at ``(x0 (4,), f_h)``: the solver's result and the unscaled ``xi (n,)``."""
-        Fx, Ff, b0, Bx, Bf = self.scaled
-        sol = self.backend.solve(Fx @ x0 + Ff * f_h, b0 + Bx @ x0 + Bf * f_h)
+        f, b = self.work
+        qp_vectors(*self.scaled, x0, f_h, f, b)
+        sol = self.backend.solve(f, b)
         return sol, self.D * sol.x
 
     @property
