@@ -97,8 +97,8 @@ class TubeProblem:
 
     def solve(self, x0: np.ndarray, f_h: float) -> tuple[QPSolution, np.ndarray]:
         """Solve at ``(x0 (4,), f_h)``: the solver's result and the unscaled ``xi (n,)``."""
-        f, b = self.work
-        qp_vectors(*self.scaled, x0, f_h, f, b)
+        (Fx, Ff, b0, Bx, Bf), (f, b) = self.scaled, self.work
+        qp_vectors(Fx, Ff, b0, Bx, Bf, x0, f_h, f, b)
         sol = self.backend.solve(f, b)
         return sol, self.D * sol.x
 
