@@ -3,6 +3,7 @@ import json
 from click.testing import CliRunner
 
 from bilateral.cli import main
+from bilateral.errors import NonFiniteError
 
 SHORT = ["--set", "run.duration=0.3", "--set", "run.transient=0.1", "--set", "tuning.moving_window=0.1"]
 
@@ -58,7 +59,7 @@ def test_failure_during_run_exits_1_and_keeps_records(tmp_path, monkeypatch):
     def flaky(self, x):
         calls["n"] += 1
         if calls["n"] == 60:
-            raise mpc_module.NonFiniteError("observation[0] (x_l)", "is nan")
+            raise NonFiniteError("observation[0] (x_l)", "is nan")
         return original(self, x)
 
     monkeypatch.setattr(mpc_module.TransparencyMPC, "step", flaky)

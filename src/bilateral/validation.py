@@ -159,6 +159,9 @@ def check_integer_multiple(field: str, period: float, step: float) -> int:
     return int(n)
 
 
+_FLOAT = np.dtype(float)
+
+
 def check_observation(value: object, n: int, names: Sequence[str] | None = None) -> np.ndarray:
     """A controller's observation as a float array ``(n,)``, checked once per step.
 
@@ -175,14 +178,16 @@ def check_observation(value: object, n: int, names: Sequence[str] | None = None)
     names : sequence of str, optional
         The entries' names, for the messages.
     """
-    try:
-        x = np.asarray(value, dtype=float)
-    except (TypeError, ValueError):
-        raise InputError("observation", f"expected a ({n},) array of numbers, got {type(value).__name__}") from None
-    if x.shape != (n,):
-        raise ShapeError("observation", f"expected shape ({n},), got {x.shape}")
-    # x'x is not finite if any entry is NaN or infinite (or huge): then look closer
-    if not math.isfinite(x @ x) and not np.isfinite(x).all():
+    if type(value) is np.ndarray and value.dtype == _FLOAT and value.shape == (n,):
+        x = value  # (the common case, without the conversion's cost)
+    else:
+        try:
+            x = np.asarray(value, dtype=float)
+        except (TypeError, ValueError):
+            raise InputError("observation", f"expected a ({n},) array of numbers, got {type(value).__name__}") from None
+        if x.shape != (n,):
+            raise ShapeError("observation", f"expected shape ({n},), got {x.shape}")
+    if not all(map(math.isfinite, x.tolist())):
         i = int(np.flatnonzero(~np.isfinite(x))[0])
         label = f"observation[{i}]" + (f" ({names[i]})" if names is not None else "")
         raise NonFiniteError(label, f"is {x[i]}")
