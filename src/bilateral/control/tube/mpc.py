@@ -272,9 +272,12 @@ class AdaptiveTubeMPC:
 
     # ------------------------------------------------------------- bookkeeping
     def _initial_problem(self) -> TubeProblem:
-        """The problem on ``Theta_0`` and the initial estimate, with a fresh solver."""
+        """The problem on ``Theta_0`` and the initial estimate, with a fresh solver, solved once at rest
+        (the first step's solve then starts from that active set: 40 us instead of 300 from none)."""
         box, th = self.sml.initial_box, self._theta_hat0
-        return self._builder.assemble(0, box, th, self._rows0, self._cost0)
+        problem = self._builder.assemble(0, box, th, self._rows0, self._cost0)
+        problem.solve(np.zeros(self.model.n_x), 0.0)
+        return problem
 
     def reset(self) -> None:
         """Start a new run: the learned set back to ``Theta_0``, the LMS estimate to its centre, the
