@@ -72,3 +72,31 @@ def test_equality_rows_match_cvxpy(solver, rng, solver_rtol):
         assert sol.ok
         np.testing.assert_allclose(s.A[:2] @ sol.x, b[:2], atol=1e-6)
         assert np.max(np.abs(sol.x - ref)) <= solver_rtol[solver] * max(1.0, np.max(np.abs(ref)))
+
+
+def test_a_new_daqp_workspace_starts_from_the_active_set_it_is_given(rng, solver_rtol):
+    """The double buffer's warm start (``setup(..., dual_start)``): a new workspace for a slightly
+    changed problem, started from the multipliers of the one in use, solves to cvxpy's answer in fewer
+    iterations than a cold one; multipliers of another size are ignored. Catches ``dual_start`` not
+    handed to DAQP (the warm solve then takes as many iterations as the cold one)."""
+    fewer = 0
+    for _ in range(20):
+        s = random_qp(rng, n=30, m=40)
+        f, b = rng.standard_normal(s.n) * 5.0, rng.uniform(0.05, 0.5, s.m)
+        first = make_backend("daqp")
+        first.setup(s)
+        assert first.dual is None
+        assert first.solve(f, b).ok and first.dual.shape == (s.n + s.m,)
+        s2 = QPStructure(s.H + 1e-3 * np.eye(s.n), s.A, s.lb, s.ub)  # a new cost, the same rows
+        cold, warm, odd = make_backend("daqp"), make_backend("daqp"), make_backend("daqp")
+        cold.setup(s2)
+        warm.setup(s2, first.dual)
+        odd.setup(s2, first.dual[:-1])  # another size: a cold start
+        c, w, o = cold.solve(f, b), warm.solve(f, b), odd.solve(f, b)
+        ref = solve_reference(s2, f, b)
+        for sol in (c, w, o):
+            assert sol.ok and np.max(np.abs(sol.x - ref)) <= solver_rtol["daqp"] * max(1.0, np.max(np.abs(ref)))
+        assert o.iterations == c.iterations
+        assert w.iterations <= c.iterations
+        fewer += w.iterations < c.iterations
+    assert fewer >= 15

@@ -129,8 +129,15 @@ class QPBackend(Protocol):
 
     name: str
 
-    def setup(self, structure: QPStructure) -> None:
-        """Allocate the workspace for this structure (called at construction and on weight changes)."""
+    def setup(self, structure: QPStructure, dual_start: np.ndarray | None = None) -> None:
+        """Allocate the workspace for this structure (called at construction and on weight changes);
+        ``dual_start`` (the :attr:`dual` of a solve of a problem with the same rows) starts the first
+        solve from that active set, where the backend can."""
+        ...
+
+    @property
+    def dual(self) -> np.ndarray | None:
+        """The multipliers of the last solve (``None`` before one, or where the backend has none)."""
         ...
 
     def solve(self, f: np.ndarray, b: np.ndarray) -> QPSolution:
@@ -159,8 +166,9 @@ class DaqpBackend:
         self._bu = np.zeros(0)
         self._n = 0
 
-    def setup(self, structure: QPStructure) -> None:
-        """Build the DAQP model of ``structure`` (see :meth:`QPBackend.setup`)."""
+    def setup(self, structure: QPStructure, dual_start: np.ndarray | None = None) -> None:
+        """Build the DAQP model of ``structure``, its active set from ``dual_start`` if given (see
+        :meth:`QPBackend.setup`)."""
         n, m = structure.n, structure.m
         self._n = n
         self._lb = structure.lb
@@ -173,6 +181,8 @@ class DaqpBackend:
         if structure.n_eq:
             self._bu[n : n + structure.n_eq] = 0.0
             self._bl[n : n + structure.n_eq] = 0.0
+        # multipliers of a problem with other dimensions say nothing of this one's active set
+        warm = None if dual_start is None or dual_start.shape != (n + m,) else np.array(dual_start, dtype=float)
         model = self._daqp.Model()
         flag = model.setup(
             np.ascontiguousarray(structure.H),
@@ -181,6 +191,7 @@ class DaqpBackend:
             self._bu.copy(),
             self._bl.copy(),
             sense,
+            **({} if warm is None else {"dual_start": warm}),
         )
         flag = flag[0] if isinstance(flag, tuple) else flag
         if flag < 0:
@@ -188,6 +199,12 @@ class DaqpBackend:
         for key, value in self._settings.items():
             model.settings = {key: value}
         self._model = model
+        self._dual: np.ndarray | None = None
+
+    @property
+    def dual(self) -> np.ndarray | None:
+        """The multipliers ``(n + m,)`` of the last solve (simple bounds first), or ``None``."""
+        return self._dual
 
     def update_hessian(self, H: np.ndarray) -> None:
         """Write the new Hessian ``H (n, n)`` into the model."""
@@ -212,6 +229,8 @@ class DaqpBackend:
         ok = flag > 0
         status = STATUS_OPTIMAL if ok else (STATUS_INFEASIBLE if flag == -1 else STATUS_FAILED)
         # active simple bounds: the bound multipliers that are non-zero
+        if ok:
+            self._dual = info["lam"]  # (a new array per solve: never written afterwards)
         n_active = int(np.count_nonzero(info["lam"][: self._n])) if ok else 0
         return QPSolution(x, ok, status, int(flag), info["iterations"], dt, n_active)
 
@@ -245,8 +264,9 @@ class OsqpBackend:
             verbose=False,
         )
 
-    def setup(self, structure: QPStructure) -> None:
-        """Build the OSQP workspace of ``structure`` (bounds as identity rows on top of ``A``)."""
+    def setup(self, structure: QPStructure, dual_start: np.ndarray | None = None) -> None:
+        """Build the OSQP workspace of ``structure`` (bounds as identity rows on top of ``A``); OSQP warm
+        starts each solve from the last one, and ``dual_start`` is not used."""
         import scipy.sparse as sp
 
         n, m = structure.n, structure.m
@@ -268,6 +288,9 @@ class OsqpBackend:
         status = self._osqp.SolverStatus
         self._solved = int(status.OSQP_SOLVED)
         self._infeasible = {int(status.OSQP_PRIMAL_INFEASIBLE), int(status.OSQP_PRIMAL_INFEASIBLE_INACCURATE)}
+
+    dual = None
+    """OSQP's multipliers are not handed to a new workspace (see :meth:`setup`)."""
 
     def update_hessian(self, H: np.ndarray) -> None:
         """Set up again with the new Hessian ``H (n, n)`` (its sparsity may have changed)."""

@@ -262,10 +262,17 @@ class TransparencyMPC:
         return Qm, Rm, Pm
 
     def _problem(
-        self, pid: int, model: LinearTeleopModel, Q: np.ndarray, R: np.ndarray, P: np.ndarray, qp: CondensedQP
+        self,
+        pid: int,
+        model: LinearTeleopModel,
+        Q: np.ndarray,
+        R: np.ndarray,
+        P: np.ndarray,
+        qp: CondensedQP,
+        dual_start: np.ndarray | None = None,
     ) -> WeightedProblem:
         backend = make_backend(self.settings.solver)
-        backend.setup(qp.structure)
+        backend.setup(qp.structure, dual_start)  # (from the problem in use's active set, where shapes agree)
         return WeightedProblem(pid, model, Q, R, P, qp, backend)
 
     def _build(
@@ -274,10 +281,11 @@ class TransparencyMPC:
         model: LinearTeleopModel,
         weights: tuple[np.ndarray, np.ndarray, np.ndarray],
         prime: np.ndarray | None,
+        dual: np.ndarray | None = None,
     ) -> Build[WeightedProblem]:
         """The problem for new weights (and ``model``), in segments: the model's rows where it is not
-        the constructor's, the cost, the solver's set-up, a first solve at the last state seen (so that
-        the first step on it starts from a nearby active set)."""
+        the constructor's, the cost, the solver's set-up (started from the active set of the problem in use), a first solve
+        at the last state seen (so that the first step on it starts from a nearby active set)."""
         N = self.settings.N
         if model is self._model0:
             Wz, Mz, rows = self._Wz, self._Mz, self._rows0
@@ -288,7 +296,7 @@ class TransparencyMPC:
             yield
         qp = assemble_qp(rows, *condensed_cost(Wz, Mz, *weights, N), self.settings)
         yield
-        problem = self._problem(pid, model, *weights, qp)
+        problem = self._problem(pid, model, *weights, qp, dual)
         if prime is not None:
             yield
             problem.backend.solve(*self._vectors(qp, prime))
@@ -340,7 +348,8 @@ class TransparencyMPC:
             self.model = model
         model, last = self.model, self._last_x
         prime = None if last is None or self.settings.rebuild == "sync" else last.copy()
-        return self._swap.request(lambda pid: self._build(pid, model, weights, prime), self._k, spec=weights)
+        dual = self._swap.current.backend.dual  # (taken now: the build starts from this step's active set)
+        return self._swap.request(lambda pid: self._build(pid, model, weights, prime, dual), self._k, spec=weights)
 
     def reset(self) -> None:
         """Start a new run: forget the previous plan (used by the fallback) and the diagnostics.

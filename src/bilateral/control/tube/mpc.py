@@ -389,7 +389,8 @@ class AdaptiveTubeMPC:
 
     def _build(self, box: ParameterBox, th: np.ndarray, due: int, prime: tuple | None, now: bool = False) -> None:
         cur = self._swap.current
-        self._swap.request(lambda pid: self._builder.build(pid, box, th, cur, prime), due, (box, th), now)
+        dual = cur.backend.dual  # (taken now: which active set the build starts from depends on the steps alone)
+        self._swap.request(lambda pid: self._builder.build(pid, box, th, cur, prime, dual), due, (box, th), now)
 
     def _learner_set(self) -> tuple[ParameterBox, tuple, tuple]:  # its bounds as plain numbers, once per set
         box = self.sml.box

@@ -215,6 +215,7 @@ class TubeBuilder:
         theta_hat: np.ndarray,
         base: TubeProblem | None = None,
         prime: tuple[np.ndarray, float] | None = None,
+        dual_start: np.ndarray | None = None,
     ) -> Build[TubeProblem]:
         """Make the problem for ``box`` and ``theta_hat``, yielding between segments.
 
@@ -231,6 +232,9 @@ class TubeBuilder:
         prime : ((4,) array, float), optional
             A state and human force to solve the new problem at once, so that its first solve in a
             step starts from a nearby active set.
+        dual_start : array, optional
+            The multipliers its solver starts from (:meth:`assemble`): those of the problem in use
+            when the build was asked for.
         """
         same_box = base is not None and box.same(base.box)
         rows = base.rows if same_box and base is not None else self.rows(box)
@@ -238,16 +242,24 @@ class TubeBuilder:
         same_cost = base is not None and np.array_equal(theta_hat, base.theta_hat)
         cost = base.cost if same_cost and base is not None else self.cost(theta_hat)
         yield
-        problem = self.assemble(pid, box, theta_hat, rows, cost)
+        problem = self.assemble(pid, box, theta_hat, rows, cost, dual_start)
         if prime is not None:
             yield
             problem.solve(*prime)
         return problem
 
     def assemble(
-        self, pid: int, box: ParameterBox, theta_hat: np.ndarray, rows: TubeRows, cost: TubeCost
+        self,
+        pid: int,
+        box: ParameterBox,
+        theta_hat: np.ndarray,
+        rows: TubeRows,
+        cost: TubeCost,
+        dual_start: np.ndarray | None = None,
     ) -> TubeProblem:
-        """Scale ``rows`` and ``cost`` and set up a solver for them.
+        """Scale ``rows`` and ``cost`` and set up a solver for them, its first solve started from the
+        active set of ``dual_start`` (the multipliers of the problem in use: its rows have the same
+        shape, and a new set or estimate moves the solution a little).
 
         Parameters
         ----------
@@ -261,6 +273,8 @@ class TubeBuilder:
             The constraints.
         cost : TubeCost
             The cost.
+        dual_start : (n + m,) array, optional
+            Multipliers of a solve of a problem with rows of the same shape.
         """
         D, cs = self.D, self.cost_scale
         As = rows.A * D
@@ -268,5 +282,5 @@ class TubeBuilder:
         As = As * row_scale[:, None]
         Hs = (D[:, None] * cost.H * D[None, :]) * cs
         backend = self.backend()
-        backend.setup(QPStructure(0.5 * (Hs + Hs.T), As, rows.lb / D, rows.ub / D))
+        backend.setup(QPStructure(0.5 * (Hs + Hs.T), As, rows.lb / D, rows.ub / D), dual_start)
         return TubeProblem(pid, box, np.array(theta_hat, dtype=float), rows, cost, backend, D, cs, row_scale)
