@@ -405,8 +405,8 @@ class LMSEstimator:
         self.model = model
         self.theta_init = as_array("theta_init", theta_init, (model.n_theta,))
         self.reset()
-        z, t = np.zeros((model.n_x, model.n_theta)), np.empty(model.n_theta)  # the kernel loaded now, not
-        lms_step(z, z[:, 0], self.theta_hat, 0.5, 1.0, t, t, False, t)  # in the first update of a paced loop
+        D, r, t = np.zeros((model.n_x, model.n_theta)), np.zeros(model.n_x), np.empty(model.n_theta)
+        lms_step(D, r, self.theta_hat, 0.5, 1.0, t, t, False, t)  # loaded now, not in a paced loop's update
 
     def reset(self) -> None:
         """Back to the initial estimate."""
