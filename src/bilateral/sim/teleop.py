@@ -238,6 +238,9 @@ class TeleopSystem1DoF:
         self.t_start = 0.0
         self.state = [0.0, 0.0, 0.0, 0.0]
         self._f_h_now: tuple[float, float] | None = None  # (t, the operator's force at t), from observe
+        z = np.zeros(1)  # the compiled RK4 loaded now, not in the first (timed) period
+        rk4_teleop1dof(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, z)
+        sum_of_sines_at_stages(z, 0.0, 1.0, 0, 0.0, z, z, z, 0.0)
 
     def reset(self, state: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0), t: float = 0.0) -> None:
         """Put the robots at rest (or in ``state = (x_l, xd_l, x_f, xd_f)``) at time ``t``."""
@@ -245,9 +248,6 @@ class TeleopSystem1DoF:
         self.t = float(t)
         self._f_h_now = None
         self.sensors.reset()
-        z = np.zeros(1)  # the compiled RK4 loaded now, not in a timed period
-        rk4_teleop1dof(0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0, 0, 1.0, 1.0, 1.0, 1.0, 1.0, 1.0, z)
-        sum_of_sines_at_stages(z, 0.0, 1.0, 0, 0.0, z, z, z, 0.0)
 
     def set_operator(self, signal: ForceSignal, t_start: float | None = None) -> None:
         """Let the human apply ``signal(t - t_start)`` from now on."""
