@@ -14,7 +14,10 @@ Mutations caught:
   requests faster than the builds never lands one): the started-build test;
 * ``swap-error-lost``: a build that raises is dropped silently: the error test;
 * ``swap-gate-unpaced``: the worker ignores the steps' period and starts a segment just before the
-  next step is due (where it would hold the interpreter lock into that step): the period test.
+  next step is due (where it would hold the interpreter lock into that step): the period test;
+* ``swap-gate-fixed-quarter``: the window before the next step ignores how long the segments take
+  (a segment longer than a quarter period started at 0.6 periods runs into the next step): the
+  window test.
 """
 
 import threading
@@ -22,7 +25,7 @@ import time
 
 import pytest
 
-from bilateral.control.swap import ProblemSwap
+from bilateral.control.swap import ProblemSwap, _Gate
 from bilateral.errors import InputError
 
 
@@ -196,3 +199,26 @@ def test_the_worker_starts_no_segment_in_the_last_quarter_of_a_period():
     wait_until(lambda: sw.pending_done, timeout=10.0)
     assert time.perf_counter() - began >= 1.25
     assert sw.take(0)[1]
+
+
+def test_the_window_before_a_step_grows_with_the_segments():
+    """Steps every 1 s: before any segment, a segment may start 0.6 s after a step; once one took
+    0.5 s, one that would start there waits for the next step (1.25 s idle here), and however long the
+    segments, the first quarter of a period stays the worker's."""
+    gate = _Gate(1.0)
+    assert gate.window() == pytest.approx(0.25)
+    gate.began = time.perf_counter() - 0.6
+    t0 = time.perf_counter()
+    gate.wait()
+    assert time.perf_counter() - t0 < 0.2
+    gate.ran(0.5)
+    assert gate.window() == pytest.approx(0.55)
+    gate.began = time.perf_counter() - 0.6
+    t0 = time.perf_counter()
+    gate.wait()
+    assert time.perf_counter() - t0 >= 0.6  # (until 1.25 s after the step began)
+    gate.ran(5.0)
+    assert gate.window() == pytest.approx(0.75)
+    for _ in range(60):  # one slow segment is forgotten as faster ones run
+        gate.ran(0.01)
+    assert gate.window() == pytest.approx(0.25)

@@ -24,8 +24,9 @@ The worker thread. One daemon thread per process, started by the first request (
 scheduling policy of the thread that makes it: in a paced loop with real-time priority, the loop's).
 It advances one build a segment at a time and only while no step of that buffer runs (``begin`` closes
 a gate, ``end`` opens it) and, for paced steps, not in the last quarter of a period before the next
-one: in CPython a thread holding the interpreter lock delays every other, so the segments are short
-(a few hundred microseconds) and run between steps. A step that finishes a build takes over at the
+one, or in the last stretch as long as its recent segments where they took longer (up to three
+quarters of the period): in CPython a thread holding the interpreter lock delays every other, so the
+segments are short (a few hundred microseconds) and run between steps. A step that finishes a build takes over at the
 worker's next segment boundary. A replaced problem is released by the next build, not by the step
 that swapped it out (freeing a solver workspace takes tens of microseconds).
 
@@ -69,13 +70,37 @@ def check_rebuild_mode(field: str, mode: str) -> str:
 
 class _Gate:
     """When the worker may run a segment of a buffer's build: no step of the buffer runs, and (given the
-    steps' period) the next step is not expected within the last quarter of a period, so that a segment
-    started now ends before it. A loop that has not stepped for 1.25 periods is idle: the worker goes on."""
+    steps' period) the next step is not expected before a segment started now would end: no segment
+    starts in the last quarter of a period, or in the last ``longest`` seconds before the next step
+    where the recent segments took longer (at most the last three quarters: the worker keeps the
+    first quarter of every period). A loop that has not stepped for 1.25 periods is idle: the worker
+    goes on."""
+
+    DECAY = 0.9
+    """Per segment, the remembered longest segment shrinks by this factor (one slow segment does not
+    hold the worker back for long)."""
 
     def __init__(self, period: float | None) -> None:
         self.stepping = threading.Lock()  # held by a step (a lock: a tenth of an Event's cost per step)
         self.period = period
         self.began = -float("inf")  # when the last step began [perf_counter s]
+        self.longest = 0.0  # the longest recent segment [s]
+
+    def window(self) -> float:
+        """How long before the next step no segment starts [s] (0 without a period)."""
+        if self.period is None:
+            return 0.0
+        return min(max(0.25, 1.1 * self.longest / self.period), 0.75) * self.period
+
+    def ran(self, seconds: float) -> None:
+        """A segment took ``seconds``.
+
+        Parameters
+        ----------
+        seconds : float
+            Its wall time.
+        """
+        self.longest = max(seconds, self.DECAY * self.longest)
 
     def wait(self) -> None:
         """Block until a segment may run."""
@@ -85,7 +110,7 @@ class _Gate:
             if self.period is None:
                 return
             since = time.perf_counter() - self.began
-            if not 0.75 * self.period <= since < 1.25 * self.period:
+            if not self.period - self.window() <= since < 1.25 * self.period:
                 return
             time.sleep(1.25 * self.period - since)
 
@@ -149,7 +174,9 @@ class _Worker:
                 with job.lock:
                     if job.done or job.abandoned:
                         break
+                    t0 = time.perf_counter()
                     job.advance()
+                    job.gate.ran(time.perf_counter() - t0)
             job = None  # type: ignore[assignment]  # the build's objects are not kept alive here
 
 
