@@ -8,6 +8,9 @@ left out of the clip path; the cube's centre not kept inside the previous cube (
 normalisation or projection dropped.
 """
 
+import subprocess
+import sys
+
 import numpy as np
 import pytest
 
@@ -126,3 +129,40 @@ def test_the_compiled_learner_follows_the_lp_learner(rng, shape, inflation):
             lms_a.update(x, u, f_h, xn, clip.box), lms_b.update(x, u, f_h, xn, clip.box, terms)
         )
     assert clip.n_updates == lp.n_updates == 60
+
+
+def test_transitions_of_the_wrong_shape_are_refused_by_name():
+    """The compiled terms read what they are given, so the model checks the shapes first (catches a
+    short state read past its end instead of refused)."""
+    from bilateral.errors import ShapeError
+
+    model = robot_model()
+    sml = SetMembershipLearner(model, THETA0, DIST, SMLSettings())
+    good = (np.zeros(4), np.zeros(2), 0.0, np.zeros(4))
+    for i, (name, bad) in enumerate([("x", np.zeros(3)), ("u", np.zeros(1)), ("x_next", np.zeros(5))]):
+        args = list(good)
+        args[3 if name == "x_next" else i] = bad
+        with pytest.raises(ShapeError, match=name):
+            sml.update(*args)
+    x, u, f_h, xn = [0.0, 0.1, 0.0, 0.2], [1.0, -1.0], 2, [0.0, 0.1, 0.0, 0.2]  # lists and an int: accepted
+    D, r = model.transition_terms(x, u, f_h, xn)
+    np.testing.assert_allclose(r, np.asarray(xn) - model.A_0 @ x - model.B @ u - model.E * 2.0, atol=1e-15)
+
+
+def test_outlier_rejection_loads_its_kernels_when_made():
+    """With outlier rejection the first transition is only held back, so the learner's warm-up loads
+    the update kernel itself (catches a first applied update that loads it inside a step). In a fresh
+    interpreter: this one has loaded every kernel already."""
+    code = (
+        "import numpy as np\n"
+        "from bilateral.learning.sml import SetMembershipLearner, SMLSettings\n"
+        "from bilateral.learning.sml_kernel import clip_update\n"
+        "from bilateral.models import TeleopParams, UncertainAffineModel\n"
+        "from bilateral.sets import Polytope\n"
+        "m = UncertainAffineModel.from_params(TeleopParams(0.5, 1.0, 0.5, 1.0, 1000.0, 10.0), 0.005)\n"
+        "box = lambda b: Polytope(np.vstack([np.eye(len(b)), -np.eye(len(b))]), np.concatenate([b, b]))\n"
+        "SetMembershipLearner(m, box(np.array([400.0, 6.0])), box(np.full(4, 1e-3)), SMLSettings(outlier_rejection=True))\n"
+        "print(len(clip_update.signatures))\n"
+    )
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, check=True)
+    assert out.stdout.split()[-1] == "1"

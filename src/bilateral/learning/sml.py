@@ -50,7 +50,10 @@ removes the true parameter; it only slows the learning.
 Empty intersection. If the data are inconsistent with ``Theta_0``, ``D`` and the
 window (a disturbance outside ``D``, a drifting parameter), the intersection is
 empty. The learner then keeps its previous set unchanged, sets
-``last_update.empty = True`` and counts it in ``n_empty``; it never raises.
+``last_update.empty = True`` and counts it in ``n_empty``; it never raises. The newest
+``Delta`` is not kept, and a full window has made room for it by dropping its oldest: repeated
+inconsistencies (a parameter that drifted away from old data) thus empty the window of its oldest
+data, and the learner can take new data again.
 
 LMS. ``theta_hat+ = Proj(theta_hat + mu D_x(x)' (x+ - A_0 x - D_x(x) theta_hat - B u - E f_h))``,
 a normalised least-mean-squares step with ``mu = gain / (eps + ||D_x(x)||^2)``,
@@ -230,7 +233,7 @@ class SetMembershipLearner:
         if settings.box_method == "clip":  # load the compiled kernels now, not inside the first update
             self.feasible_box()
             x0 = np.zeros(model.n_x)
-            self.update(x0, np.zeros(model.B.shape[1]), 0.0, x0)
+            self._apply(*model.transition_terms(x0, np.zeros(model.B.shape[1]), 0.0, x0, self._terms))
             self.reset()
 
     def reset(self) -> None:

@@ -162,7 +162,7 @@ def settle(
         eta = 0.0
         for k in range(p):
             eta_prev = max(eta_prev, (upper[k] - lower[k]) / scale[k])
-            eta = max(eta, (found[p + k] - found[k]) / scale[k])
+            eta = max(eta, found[p + k] / scale[k] - found[k] / scale[k])  # (normalised first, as (3.43))
         eta = min(eta, eta_prev)
         if eta < eta_prev:
             for k in range(p):

@@ -52,6 +52,11 @@ def transition_terms_into(
         One transition.
     D, r : (n, p), (n,) array
         Written in place.
+
+    Notes
+    -----
+    No shape is checked here (a short array is read past its end):
+    :meth:`UncertainAffineModel.transition_terms` checks them.
     """
     n, p, m = A_0.shape[0], A_theta.shape[0], B.shape[1]
     for i in range(n):
@@ -180,9 +185,19 @@ class UncertainAffineModel:
             (float arrays).
         out : ((n, p) array, (n,) array), optional
             Buffers to write the two into (returned); new arrays when absent.
+
+        Raises
+        ------
+        ShapeError
+            Naming ``x``, ``u`` or ``x_next`` when its shape is not the model's.
         """
-        D, r = out if out is not None else (np.empty((self.n_x, self.n_theta)), np.empty(self.n_x))
-        transition_terms_into(self.A_0, self.A_theta, self.B, self.E, x, u, f_h, x_next, D, r)
+        n = self.n_x
+        x, u, x_next = (np.asarray(v, dtype=float) for v in (x, u, x_next))
+        for name, v, size in (("x", x, n), ("u", u, self.B.shape[1]), ("x_next", x_next, n)):
+            if v.shape != (size,):  # (the kernel reads what it is given: checked here)
+                raise ShapeError(name, f"expected shape ({size},), got {v.shape}")
+        D, r = out if out is not None else (np.empty((n, self.n_theta)), np.empty(n))
+        transition_terms_into(self.A_0, self.A_theta, self.B, self.E, x, u, float(f_h), x_next, D, r)
         return D, r
 
     def step(self, theta: np.ndarray, x: np.ndarray, u: np.ndarray, f_h: float, d: np.ndarray) -> np.ndarray:
