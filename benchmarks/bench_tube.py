@@ -10,6 +10,10 @@ cvxpy on the same QP, and the SML update.
   (the experiments' mode), reported beside them;
 * ``cvxpy``: the same QP (unscaled) solved by cvxpy/Clarabel at a subset of the states of an unpaced
   run, in the same process;
+* ``unpaced_plain_steps_us`` and ``paced_plain_steps_us``: the steps that neither asked for nor swapped
+  in a problem, back to back and in the paced synchronous loop (no worker thread), and their ratios:
+  what pacing alone costs a step on this machine (a thread that sleeps between steps may wake on
+  cold caches);
 * ``sml_update_us``: ``SetMembershipLearner.update`` alone (exact 2-D clipping, compiled), and
   ``sml_update_lp_us``: the same with 2p HiGHS LPs (reported apart from the step baselines).
 
@@ -99,18 +103,22 @@ def paced_run(mode: str, overrides: tuple[str, ...] = ()) -> dict:
     }
 
 
-def unpaced_cvxpy(n_cvxpy: int) -> tuple[dict, float, list, int, int]:
-    """ch3-sim1 back to back (synchronous rebuilds), with cvxpy on the very QP of some steps."""
+def unpaced_cvxpy(n_cvxpy: int) -> tuple[dict, float, list, int, int, dict]:
+    """ch3-sim1 back to back (synchronous rebuilds), with cvxpy on the very QP of some steps, and the
+    times of its steps that neither asked for nor swapped in a problem (the plain steps)."""
     sc = load_scenario("ch3-sim1", ["mpc.rebuild=sync"]).scenario
     ctrl, plant, n = timing_loop(sc)
     perf = time.perf_counter
     transitions = []
     compare_at = set(np.linspace(1, n - 1, n_cvxpy).astype(int).tolist())
-    cvx_times, max_rel = [], 0.0
+    cvx_times, max_rel, plain = [], 0.0, []
     for k in range(n):
         obs = plant.observe()
         x, f = obs[:4], float(obs[4])
+        t0 = perf()
         u = ctrl.step(obs)
+        if not (ctrl.diagnostics.swapped or ctrl.diagnostics.rebuild_requested):
+            plain.append((perf() - t0) * 1e6)
         if k in compare_at:  # cvxpy on the very QP this step solved (outside the timed step)
             t0 = perf()
             ref = ctrl.solve_unscaled_reference(x, f)
@@ -121,13 +129,14 @@ def unpaced_cvxpy(n_cvxpy: int) -> tuple[dict, float, list, int, int]:
                 max_rel = max(max_rel, float(np.max(np.abs(V - Vr)) / max(1e-12, np.max(np.abs(Vr)))))
         plant.advance(u)
         transitions.append((x.copy(), u.copy(), f, plant.x.copy()))
-    return seconds_summary(cvx_times), max_rel, transitions, int(ctrl.rows.A.shape[0]), int(ctrl.n)
+    rows, n_vars = int(ctrl.rows.A.shape[0]), int(ctrl.n)
+    return seconds_summary(cvx_times), max_rel, transitions, rows, n_vars, timing_summary(np.asarray(plain))
 
 
 def run(n_cvxpy: int = 40) -> dict:
     sc = load_scenario("ch3-sim1").scenario
     model, design = build_design(sc)
-    cvx, max_rel, transitions, n_rows, n_vars = unpaced_cvxpy(n_cvxpy)  # also warms every cache
+    cvx, max_rel, transitions, n_rows, n_vars, unpaced = unpaced_cvxpy(n_cvxpy)  # also warms every cache
     perf = time.perf_counter
     out = {}  # the SML update on its own, over the same transitions
     for method in ("clip", "lp"):
@@ -151,6 +160,11 @@ def run(n_cvxpy: int = 40) -> dict:
         "baselines": baselines,
         "ratio_to_baseline": {k: v["median"] / this["median"] for k, v in baselines.items()},
         "ratio_p99_sync_to_async": sync["p99"] / this["p99"],
+        # what pacing costs the same plain steps on this machine (no rebuild, no worker thread)
+        "unpaced_plain_steps_us": unpaced,
+        "paced_plain_steps_us": modes["sync"]["other_steps_us"],
+        "paced_over_unpaced_plain_median": modes["sync"]["other_steps_us"]["median"] / unpaced["median"],
+        "paced_over_unpaced_plain_p99": modes["sync"]["other_steps_us"]["p99"] / unpaced["p99"],
         "ratio_max_sync_to_async": sync["max"] / this["max"],
         "modes": modes,
         "sml_update_us": out["clip"],
