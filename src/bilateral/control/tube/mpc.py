@@ -335,7 +335,7 @@ class AdaptiveTubeMPC:
         if not box.within(self.sml.initial_box, tol=1e-9):
             raise InputError("box", "the parameter set must lie inside Theta_0")
         cur, b = self._swap.current, self._builder
-        self._swap.install(b.assemble(0, box, cur.theta_hat, b.rows(box), cur.cost))
+        self._swap.install(b.assemble(0, box, cur.theta_hat, b.rows(box), cur.cost, cur.backend.dual))
 
     @property
     def structure(self) -> QPStructure:
