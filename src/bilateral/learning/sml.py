@@ -254,8 +254,12 @@ class SetMembershipLearner:
         x, u, f_h, x_next : (n,) array, (m,) array, float, (n,) array
             One transition: state, command [N], human force [N] and the measured successor state.
         """
-        H_D, h_D = self.disturbance.H, self.disturbance.h
-        return -H_D @ self.model.D_x(x), h_D - H_D @ self.model.residual(x, u, f_h, x_next)
+        return self._delta(*self.model.transition_terms(x, u, f_h, x_next), self._h_D)
+
+    def _delta(self, D: np.ndarray, r: np.ndarray, h: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """The rows ``(-H_D D, h - H_D r)`` of (3.41) for a transition's terms and a right-hand side ``h``
+        (``h_D``, or ``consistency_factor * h_D`` for the consistency test)."""
+        return -self._H_D @ D, h - self._H_D @ r
 
     def feasible_set(self, extra: tuple[np.ndarray, np.ndarray] | None = None) -> Polytope:
         """``Theta_0 and Theta_tau and the window of Delta sets`` (and the ``extra`` rows ``(H, h)``)."""
@@ -353,10 +357,9 @@ class SetMembershipLearner:
     def _consistent(self, a: tuple[np.ndarray, np.ndarray], b: tuple[np.ndarray, np.ndarray]) -> bool:
         """Do the two transitions' parameter sets (from their terms ``(D_x, residual)``), with
         ``consistency_factor * D``, meet in the set?"""
-        g = self.settings.consistency_factor
-        H_D, h_D = self._H_D, self._h_D
-        H = np.vstack([self.theta0.H, -H_D @ a[0], -H_D @ b[0]])
-        h = np.concatenate([self.theta0.h, g * h_D - H_D @ a[1], g * h_D - H_D @ b[1]])
+        h_g = self.settings.consistency_factor * self._h_D
+        (Ha, ha), (Hb, hb) = self._delta(*a, h_g), self._delta(*b, h_g)
+        H, h = np.vstack([self.theta0.H, Ha, Hb]), np.concatenate([self.theta0.h, ha, hb])
         if self.settings.box_method == "clip":
             return bool(clipped_bounds(self.box.lower, self.box.upper, H, h, np.empty(4)))
         return not Polytope(H, h).intersect(self.box.as_polytope()).is_empty()
