@@ -1,3 +1,5 @@
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -100,3 +102,41 @@ def test_a_new_daqp_workspace_starts_from_the_active_set_it_is_given(rng, solver
         assert w.iterations <= c.iterations
         fewer += w.iterations < c.iterations
     assert fewer >= 15
+
+
+CYCLING_QP = Path(__file__).parent / "data" / "cycling_qp.npz"  # scripts/make_cycling_qp.py
+
+
+def _cycling_qp() -> tuple[QPStructure, np.ndarray, np.ndarray]:
+    d = np.load(CYCLING_QP)
+    return QPStructure(d["H"], d["A"], d["lb"], d["ub"]), d["f"], d["b"]
+
+
+def test_the_stored_tube_qp_still_cycles_without_a_second_try():
+    # the fixture's purpose: if a DAQP release solves it at once, regenerate it (or the next test tests nothing)
+    s, f, b = _cycling_qp()
+    backend = make_backend("daqp", primal_tol=1e-10, retry_sing_tol=None)
+    backend.setup(s)
+    sol = backend.solve(f, b)
+    assert not sol.ok and sol.raw_status == -2 and not sol.retried
+
+
+def test_a_solve_that_cycles_is_tried_again_and_matches_cvxpy():
+    """A tube QP of the adversarial campaign on which DAQP cycles (exit -2) at its default singularity
+    tolerance: the second try solves it, feasible, with cvxpy/Clarabel's optimum. Catches the second
+    try removed (the solve fails) and the lower tolerance left in place for the next solves."""
+    s, f, b = _cycling_qp()
+    backend = make_backend("daqp", primal_tol=1e-10)
+    backend.setup(s)
+    sol = backend.solve(f, b)
+    assert sol.ok and sol.retried and sol.raw_status == 1
+    assert np.max(s.A @ sol.x - b) <= 1e-9 and np.all(sol.x >= s.lb - 1e-9)
+    ref = solve_reference(s, f, b)
+
+    def cost(x):
+        return 0.5 * x @ s.H @ x + f @ x
+
+    assert cost(sol.x) <= cost(ref) + 1e-8 * abs(cost(ref))  # (the reference is feasible only to ~1e-8)
+    assert backend._model.settings["sing_tol"] == pytest.approx(3.7e-11, rel=0.5)  # restored
+    again = backend.solve(f, b)  # (it cycles again from the optimal working set at the default tolerance)
+    assert again.ok and np.allclose(again.x, sol.x, rtol=1e-9, atol=1e-9)

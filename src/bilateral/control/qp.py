@@ -18,6 +18,7 @@ immutable :class:`QPSolution`; a failure never raises inside ``solve``.
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any, Protocol
 
@@ -66,6 +67,9 @@ class QPSolution:
         Wall time of update + solve [s], measured around the backend call.
     active_bounds : int
         Number of simple bounds active at the solution.
+    retried : bool
+        The backend solved it a second time after its first attempt failed without a verdict
+        (:class:`DaqpBackend`: cycling); the other fields are those of the second attempt.
     """
 
     x: np.ndarray
@@ -75,6 +79,7 @@ class QPSolution:
     iterations: int
     solve_time: float
     active_bounds: int
+    retried: bool = False
 
 
 @dataclass(frozen=True)
@@ -152,16 +157,36 @@ class QPBackend(Protocol):
 class DaqpBackend:
     """DAQP through its reusable ``daqp.Model`` workspace (no allocation per solve).
 
-    ``primal_tol`` is DAQP's primal feasibility tolerance and ``iter_limit`` its iteration cap.
+    Parameters
+    ----------
+    primal_tol : float
+        DAQP's primal feasibility tolerance.
+    iter_limit : int
+        Its iteration cap.
+    retry_sing_tol : float or None
+        The singularity tolerance of the second try after cycling (below; ``None``: no second try).
+
+    Notes
+    -----
+    A solve that ends in DAQP's cycling exit (-2) is tried once more from where it stopped, with the
+    singularity tolerance lowered to ``retry_sing_tol``. On degenerate
+    problems (several constraints nearly dependent on the active ones) the default tolerance can take
+    a constraint that may be added for a dependent one, and the active-set iteration then returns to
+    a working set it has seen; with the tighter tolerance it goes on to the optimum. The result says
+    so (``QPSolution.retried``); a problem that is infeasible or stops at the iteration cap is not
+    tried again.
     """
 
     name = "daqp"
+    CYCLING = -2
+    """DAQP's exit flag for cycling."""
 
-    def __init__(self, primal_tol: float = 1e-9, iter_limit: int = 1000) -> None:
+    def __init__(self, primal_tol: float = 1e-9, iter_limit: int = 1000, retry_sing_tol: float | None = 1e-12) -> None:
         import daqp
 
         self._daqp = daqp
         self._settings = {"primal_tol": primal_tol, "iter_limit": iter_limit}
+        self._retry_sing_tol = retry_sing_tol
         self._model: Any = None
         self._bu = np.zeros(0)
         self._n = 0
@@ -198,6 +223,7 @@ class DaqpBackend:
             raise InputError("H", f"DAQP set-up failed (exit flag {flag}); is H positive definite?")
         for key, value in self._settings.items():
             model.settings = {key: value}
+        self._sing_tol = model.settings["sing_tol"]
         self._model = model
         self._dual: np.ndarray | None = None
 
@@ -225,6 +251,9 @@ class DaqpBackend:
         else:  # only simple bounds: the right-hand side never changes
             self._model.update(f=f)
         x, _, flag, info = self._model.solve()
+        retried = flag == self.CYCLING and self._retry_sing_tol is not None
+        if retried:
+            x, flag, info = self._solve_again()
         dt = time.perf_counter() - t0
         ok = flag > 0
         status = STATUS_OPTIMAL if ok else (STATUS_INFEASIBLE if flag == -1 else STATUS_FAILED)
@@ -232,7 +261,18 @@ class DaqpBackend:
         if ok:
             self._dual = info["lam"]  # (a new array per solve: never written afterwards)
         n_active = int(np.count_nonzero(info["lam"][: self._n])) if ok else 0
-        return QPSolution(x, ok, status, int(flag), info["iterations"], dt, n_active)
+        return QPSolution(x, ok, status, int(flag), info["iterations"], dt, n_active, retried)
+
+    def _solve_again(self) -> tuple[np.ndarray, int, dict]:
+        """The second try after cycling: from the working set where it stopped, with the lower
+        singularity tolerance (restored afterwards)."""
+        model = self._model
+        model.settings = {"sing_tol": self._retry_sing_tol}
+        try:
+            x, _, flag, info = model.solve()
+        finally:
+            model.settings = {"sing_tol": self._sing_tol}
+        return x, flag, info
 
 
 class OsqpBackend:
@@ -318,10 +358,10 @@ class OsqpBackend:
         return QPSolution(x, ok, status, flag, int(res.info.iter), dt, n_active)
 
 
-BACKENDS = {"daqp": DaqpBackend, "osqp": OsqpBackend}
+BACKENDS: dict[str, Callable[..., QPBackend]] = {"daqp": DaqpBackend, "osqp": OsqpBackend}
 
 
-def make_backend(name: str, **options: float) -> QPBackend:
+def make_backend(name: str, **options: float | None) -> QPBackend:
     """Return a fresh backend by name (``"daqp"`` or ``"osqp"``); ``options`` go to its constructor."""
     try:
         return BACKENDS[name](**options)

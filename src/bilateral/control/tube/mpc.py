@@ -132,6 +132,8 @@ class TubeDiagnostics:
         Solver status (``"optimal"``, ``"infeasible"``, ``"failed"``, or ``"not run"``).
     solver_flag : int
         The solver's own exit code (DAQP: 1 optimal, -1 infeasible, -4 iteration limit, ...).
+    solver_retried : bool
+        The solver's first attempt cycled and it solved again (``QPSolution.retried``).
     solve_time_us : float
         Solver update + solve time [us].
     s_bar : float
@@ -169,6 +171,7 @@ class TubeDiagnostics:
     fallback: bool
     status: str
     solver_flag: int
+    solver_retried: bool
     solve_time_us: float
     s_bar: float
     rho: float
@@ -479,7 +482,8 @@ class AdaptiveTubeMPC:
             self._eta_of = (box, box.eta)
         changed, empty, rebuilt, requested, forced = flags
         return TubeDiagnostics(
-            ok=sol.ok, fallback=not sol.ok, status=sol.status, solver_flag=sol.raw_status, solve_time_us=sol.solve_time * 1e6, s_bar=s_bar,
+            ok=sol.ok, fallback=not sol.ok, status=sol.status, solver_flag=sol.raw_status, solver_retried=sol.retried,
+            solve_time_us=sol.solve_time * 1e6, s_bar=s_bar,
             rho=p.rows.rho, eta_qp=p.eta, sml_changed=changed, sml_empty=empty, rebuilt=rebuilt,
             eta=self._eta_of[1], problem_id=p.id, swapped=swapped, rebuild_requested=requested,
             rebuild_forced=forced, set_lower=box.lower, set_upper=box.upper, used_lower=used.lower,

@@ -33,6 +33,7 @@ PER_RUN_KEYS = (
     "max_constraint_violation",
     "n_infeasible",
     "n_solver_failures",
+    "n_solver_retries",
     "n_fallback",
     "theta_always_in_set",
     "theta_always_in_used_set",
@@ -130,6 +131,7 @@ def montecarlo_results(summaries: list[dict[str, Any]]) -> dict[str, Any]:
         "max_constraint_violation": float(max(v for v, _ in viol)) if viol else None,
         "n_infeasible": int(sum(m["n_infeasible"] for m in done)),
         "n_solver_failures": int(sum(m["n_solver_failures"] for m in done)),
+        "n_solver_retries": int(sum(m.get("n_solver_retries", 0) for m in done)),
         "n_fallback": int(sum(m["n_fallback"] for m in done)),
         "n_containment_failures": int(sum(not m["theta_always_in_set"] for m in done)),
         # runs in which some step's QP was built for a set without theta* (the guarantee's premise)

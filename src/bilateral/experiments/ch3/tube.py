@@ -311,6 +311,7 @@ def _run_summary(sc: Ch3Scenario, traj: Trajectory) -> dict[str, Any]:
         "n_solver_failures": int(np.sum((~ok) & (status != "infeasible"))),
         "n_fallback": int(np.sum(traj["fallback"])),
         "solver_exit_flags": {str(f): n for f, n in Counter(traj["solver_flag"][~ok].tolist()).items()},
+        "n_solver_retries": int(np.sum(traj["solver_retried"])),  # solved at the second try (cycling)
         "n_rebuilds": int(np.sum(traj["rebuilt"])),
         "n_swaps": int(np.sum(traj["swapped"])),
         "n_rebuild_requests": int(np.sum(traj["rebuild_requested"])),
