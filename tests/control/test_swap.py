@@ -17,7 +17,9 @@ Mutations caught:
   next step is due (where it would hold the interpreter lock into that step): the period test;
 * ``swap-gate-fixed-quarter``: the window before the next step ignores how long the segments take
   (a segment longer than a quarter period started at 0.6 periods runs into the next step): the
-  window test.
+  window test;
+* ``swap-wake-in-step``: a request made inside a step wakes the worker at once (which then takes the
+  interpreter lock from that step only to find the gate closed): the hand-over test.
 """
 
 import threading
@@ -25,7 +27,8 @@ import time
 
 import pytest
 
-from bilateral.control.swap import ProblemSwap, _Gate
+from bilateral.control import swap as swap_module
+from bilateral.control.swap import ProblemSwap, _Gate, run_to_end
 from bilateral.errors import InputError
 
 
@@ -222,3 +225,25 @@ def test_the_window_before_a_step_grows_with_the_segments():
     for _ in range(60):  # one slow segment is forgotten as faster ones run
         gate.ran(0.01)
     assert gate.window() == pytest.approx(0.25)
+
+
+@pytest.mark.parametrize("mode", ["async", "deterministic"])
+def test_a_request_made_in_a_step_reaches_the_worker_when_the_step_ends(mode, monkeypatch):
+    handed = []
+    monkeypatch.setattr(swap_module._WORKER, "submit", lambda job: handed.append(job.id))
+    sw = ProblemSwap(mode, "p0")
+    sw.begin()
+    pid = sw.request(segments("p1", 2), due=3)
+    assert handed == []  # not while the step runs
+    sw.end()
+    assert handed == [pid]
+    sw.end()  # (an end without a step hands nothing over twice)
+    assert handed == [pid]
+    pid2 = sw.request(segments("p2", 2), due=3)  # outside a step: at once
+    assert handed == [pid, pid2]
+
+
+def test_run_to_end_returns_what_the_build_returns():
+    log = []
+    assert run_to_end(segments("p", 3, log)(7)) == ("p", 7)
+    assert log == ["MainThread"] * 3

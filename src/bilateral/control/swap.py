@@ -26,8 +26,10 @@ It advances one build a segment at a time and only while no step of that buffer 
 a gate, ``end`` opens it) and, for paced steps, not in the last quarter of a period before the next
 one, or in the last stretch as long as its recent segments where they took longer (up to three
 quarters of the period): in CPython a thread holding the interpreter lock delays every other, so the
-segments are short (a few hundred microseconds) and run between steps. A step that finishes a build takes over at the
-worker's next segment boundary. A replaced problem is released by the next build, not by the step
+segments are short (a few hundred microseconds) and run between steps. For the same reason a request
+made inside a step reaches the worker when the step ends: woken at once, the worker would take the
+interpreter lock from the step only to find the gate closed. A step that finishes a build takes over
+at the worker's next segment boundary. A replaced problem is released by the next build, not by the step
 that swapped it out (freeing a solver workspace takes tens of microseconds).
 
 A request replaces a build that has not landed yet (abandoned at its next segment boundary), except
@@ -48,7 +50,7 @@ from typing import Any, Generic, Literal, TypeVar
 
 from bilateral.errors import InputError
 
-__all__ = ["REBUILD_MODES", "Build", "ProblemSwap", "RebuildMode", "check_rebuild_mode"]
+__all__ = ["REBUILD_MODES", "Build", "ProblemSwap", "RebuildMode", "check_rebuild_mode", "run_to_end"]
 
 RebuildMode = Literal["sync", "deterministic", "async"]
 """How a controller prepares a new problem (see the module docstring)."""
@@ -59,6 +61,21 @@ T = TypeVar("T")
 
 Build = Generator[None, None, T]
 """A build: yields between its segments, returns the new problem."""
+
+
+def run_to_end(build: Build[T]) -> T:
+    """Run ``build``'s segments one after the other in the calling thread; return what it returns.
+
+    Parameters
+    ----------
+    build : Build
+        A generator that yields between its segments.
+    """
+    while True:
+        try:
+            next(build)
+        except StopIteration as stop:
+            return stop.value
 
 
 def check_rebuild_mode(field: str, mode: str) -> str:
@@ -241,6 +258,7 @@ class ProblemSwap(Generic[T]):
             self._job: _Job[T] | None = None
             self._queued: _Job[T] | None = None  # async: the next request, after the started one
             self._retired: T | None = None
+            self._deferred: list[_Job[T]] = []  # requested during a step: handed to the worker at its end
             self._current, self._current_id, self._next_id = problem, 0, 1
 
     def request(self, build: Callable[[int], Build[T]], due: int, spec: Any = None, now: bool = False) -> int:
@@ -284,8 +302,18 @@ class ProblemSwap(Generic[T]):
                         self._job = None
                 raise job.error
         else:
-            _WORKER.submit(job)
+            self._submit(job)
         return pid
+
+    def _submit(self, job: _Job[T]) -> None:
+        """Hand ``job`` to the worker, or, while a step runs, to that step's :meth:`end`: woken inside a
+        step, the worker would take the interpreter lock from it (for up to a switch interval) only to
+        find the gate closed."""
+        with self._lock:
+            if self._gate.stepping.locked():
+                self._deferred.append(job)
+                return
+        _WORKER.submit(job)
 
     def finish(self) -> None:
         """Finish the requested problem now, in the calling thread (it still lands at a boundary)."""
@@ -321,8 +349,12 @@ class ProblemSwap(Generic[T]):
     def end(self) -> None:
         """The step is over: the worker may go on (nothing to do when no step had begun)."""
         stepping = self._gate.stepping
-        if stepping.locked():
-            stepping.release()
+        with self._lock:  # (with _submit's test: a job deferred to this step is handed over here)
+            if stepping.locked():
+                stepping.release()
+            deferred, self._deferred = self._deferred, []
+        for job in deferred:
+            _WORKER.submit(job)
 
     def take(self, k: int) -> tuple[T, bool]:
         """The boundary of step ``k``: the problem that step solves, and whether it landed here.
@@ -347,7 +379,7 @@ class ProblemSwap(Generic[T]):
                 return self._current, False
             self._job, queued, self._queued = self._queued, self._queued, None
         if queued is not None:
-            _WORKER.submit(queued)
+            self._submit(queued)
         if job.error is not None:
             raise job.error
         self._retire(self._current)

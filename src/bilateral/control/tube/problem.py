@@ -30,12 +30,21 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from bilateral.control.swap import Build, run_to_end
 from bilateral.control.tube.design import TubeDesign
 from bilateral.control.tube.kernels import assemble_cost, assemble_rows, propagate
 from bilateral.models.uncertain import UncertainAffineModel
 from bilateral.sets.polytope import hypercube_vertices, support_points
 
-__all__ = ["TubeCost", "TubeGeometry", "TubeRows", "constraint_rows", "cost_matrices"]
+__all__ = [
+    "TubeCost",
+    "TubeGeometry",
+    "TubeRows",
+    "constraint_rows",
+    "constraint_rows_stages",
+    "cost_matrices",
+    "cost_stages",
+]
 
 
 @dataclass(frozen=True)
@@ -146,11 +155,31 @@ def constraint_rows(
     eta : (p,) array
         Normalised widths of the parameter set.
     """
+    return run_to_end(constraint_rows_stages(model, design, geometry, N, theta_bar, eta))
+
+
+def constraint_rows_stages(
+    model: UncertainAffineModel,
+    design: TubeDesign,
+    geometry: TubeGeometry,
+    N: int,
+    theta_bar: np.ndarray,
+    eta: np.ndarray,
+) -> Build[TubeRows]:
+    """:func:`constraint_rows` as a build (:data:`~bilateral.control.swap.Build`): it yields after the
+    growth vectors' hull and after the predictions, so that a worker runs it in short segments.
+
+    Parameters
+    ----------
+    model, design, geometry, N, theta_bar, eta
+        As for :func:`constraint_rows`.
+    """
     n, nx = 3 * N + 3, model.n_x
     iW, ivN, isb = 2 * N, 3 * N, 3 * N + 2
     K = design.K
     rho = design.rho(model, theta_bar)
     G, L_B = geometry.growth(eta)
+    yield
     margin = 1.0 - rho - L_B
     A_cl = model.A(theta_bar) + model.B @ K
     Phi, Gam, Psi = propagate(A_cl, model.B, model.E, N, n)
@@ -159,6 +188,7 @@ def constraint_rows(
     Xv, Xf = Minv @ model.B, Minv @ model.E
     XvA = np.zeros((nx, n))
     XvA[:, ivN : ivN + 2] = Xv  # x_eq = XvA xi + Xf f_h
+    yield
     keep0 = np.any(design.H_U != 0, axis=1)  # a row of k = 0 without the input holds no variable
     A, Bx, Bf, b0 = assemble_rows(
         Phi,
@@ -242,6 +272,28 @@ def cost_matrices(
     tail : bool
         Add the terminal law's cost after the horizon.
     """
+    return run_to_end(cost_stages(model, K, N, Q, R, P, theta_hat, regularisation, tail))
+
+
+def cost_stages(
+    model: UncertainAffineModel,
+    K: np.ndarray,
+    N: int,
+    Q: np.ndarray,
+    R: np.ndarray,
+    P: np.ndarray,
+    theta_hat: np.ndarray,
+    regularisation: float,
+    tail: bool = True,
+) -> Build[TubeCost]:
+    """:func:`cost_matrices` as a build (:data:`~bilateral.control.swap.Build`): it yields after the
+    stage costs and after the terminal law's cost.
+
+    Parameters
+    ----------
+    model, K, N, Q, R, P, theta_hat, regularisation, tail
+        As for :func:`cost_matrices`.
+    """
     n = 3 * N + 3
     th = theta_hat
     Phh, Gah, Psh = propagate(model.A(th) + model.B @ K, model.B, model.E, N, n)
@@ -259,9 +311,10 @@ def cost_matrices(
         np.ascontiguousarray(P),
         N,
     )
+    yield
     if tail:
         H_t, Fx_t, Ff_t = _tail_cost(model, K, N, Q, R, th, Gz, Fz, Phh, Gah, Psh)
-    if tail:
+        yield
         H, Fx, Ff = H + H_t, Fx + Fx_t, Ff + Ff_t
     reg = np.zeros(n)
     scale = max(1.0, float(np.max(np.diag(H))))

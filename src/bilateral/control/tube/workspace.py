@@ -20,10 +20,10 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from bilateral.control.qp import QPBackend, QPSolution, QPStructure, make_backend
-from bilateral.control.swap import Build
+from bilateral.control.swap import Build, run_to_end
 from bilateral.control.tube.design import TubeDesign
 from bilateral.control.tube.kernels import qp_vectors
-from bilateral.control.tube.problem import TubeCost, TubeGeometry, TubeRows, constraint_rows, cost_matrices
+from bilateral.control.tube.problem import TubeCost, TubeGeometry, TubeRows, constraint_rows_stages, cost_stages
 from bilateral.learning.box import ParameterBox
 from bilateral.models.uncertain import UncertainAffineModel
 
@@ -187,11 +187,33 @@ class TubeBuilder:
 
     def rows(self, box: ParameterBox) -> TubeRows:
         """The rows for the set ``box``."""
-        return constraint_rows(self.model, self.design, self.geometry, self.N, box.center, box.widths)
+        return run_to_end(self.rows_stages(box))
+
+    def rows_stages(self, box: ParameterBox) -> Build[TubeRows]:
+        """:meth:`rows` for the set ``box`` in segments
+        (:func:`~bilateral.control.tube.problem.constraint_rows_stages`).
+
+        Parameters
+        ----------
+        box : ParameterBox
+            The parameter set.
+        """
+        return constraint_rows_stages(self.model, self.design, self.geometry, self.N, box.center, box.widths)
 
     def cost(self, theta_hat: np.ndarray) -> TubeCost:
         """The cost for the estimate ``theta_hat (2,)``."""
-        return cost_matrices(
+        return run_to_end(self.cost_stages(theta_hat))
+
+    def cost_stages(self, theta_hat: np.ndarray) -> Build[TubeCost]:
+        """:meth:`cost` for the estimate ``theta_hat`` in segments
+        (:func:`~bilateral.control.tube.problem.cost_stages`).
+
+        Parameters
+        ----------
+        theta_hat : (2,) array
+            The LMS estimate.
+        """
+        return cost_stages(
             self.model,
             self.design.K,
             self.N,
@@ -237,12 +259,14 @@ class TubeBuilder:
             when the build was asked for.
         """
         same_box = base is not None and box.same(base.box)
-        rows = base.rows if same_box and base is not None else self.rows(box)
+        rows = base.rows if same_box and base is not None else (yield from self.rows_stages(box))
         yield
         same_cost = base is not None and np.array_equal(theta_hat, base.theta_hat)
-        cost = base.cost if same_cost and base is not None else self.cost(theta_hat)
+        cost = base.cost if same_cost and base is not None else (yield from self.cost_stages(theta_hat))
         yield
-        problem = self.assemble(pid, box, theta_hat, rows, cost, dual_start)
+        scaled = self._scaled(rows, cost)
+        yield
+        problem = self._set_up(pid, box, theta_hat, rows, cost, scaled, dual_start)
         if prime is not None:
             yield
             problem.solve(*prime)
@@ -276,11 +300,30 @@ class TubeBuilder:
         dual_start : (n + m,) array, optional
             Multipliers of a solve of a problem with rows of the same shape.
         """
+        return self._set_up(pid, box, theta_hat, rows, cost, self._scaled(rows, cost), dual_start)
+
+    def _scaled(self, rows: TubeRows, cost: TubeCost) -> tuple[QPStructure, np.ndarray]:
+        """The QP in the scaled variables, every row to unit largest entry, and the rows' factors."""
         D, cs = self.D, self.cost_scale
         As = rows.A * D
         row_scale = 1.0 / np.maximum(np.max(np.abs(As), axis=1), 1e-300)
         As = As * row_scale[:, None]
         Hs = (D[:, None] * cost.H * D[None, :]) * cs
+        return QPStructure(0.5 * (Hs + Hs.T), As, rows.lb / D, rows.ub / D), row_scale
+
+    def _set_up(
+        self,
+        pid: int,
+        box: ParameterBox,
+        theta_hat: np.ndarray,
+        rows: TubeRows,
+        cost: TubeCost,
+        scaled: tuple[QPStructure, np.ndarray],
+        dual_start: np.ndarray | None,
+    ) -> TubeProblem:
+        structure, row_scale = scaled
         backend = self.backend()
-        backend.setup(QPStructure(0.5 * (Hs + Hs.T), As, rows.lb / D, rows.ub / D), dual_start)
-        return TubeProblem(pid, box, np.array(theta_hat, dtype=float), rows, cost, backend, D, cs, row_scale)
+        backend.setup(structure, dual_start)
+        return TubeProblem(
+            pid, box, np.array(theta_hat, dtype=float), rows, cost, backend, self.D, self.cost_scale, row_scale
+        )
