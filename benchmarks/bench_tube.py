@@ -25,8 +25,14 @@ swapped a problem in, the main thread's CPU time in each step (``step_cpu_us``: 
 without the waits of a loaded machine), the numbers of requests, swaps, new rows and rows built
 inside a step (``forced``), the steps from a request to its swap, and the loop's wake latency.
 
-Targets (1 kHz-capable on this machine): with the asynchronous rebuild, step p99 <= 250 us and max
-<= 1 ms over the whole run; SML update median <= 50 us.
+The ``sync`` and ``async`` loops then run again paced at 1 kHz (``modes_1khz``): the same controller
+and plant (the model's period is still 5 ms), stepped every 1 ms, the period that the targets are a
+quarter of and equal to. On a machine where a thread that sleeps between steps wakes on cold caches,
+the longer the sleep, the slower the step that follows it, so the two periods are reported apart.
+
+Targets (a quarter of a 1 kHz period): with the asynchronous rebuild, step p99 <= 250 us and max
+<= 1 ms over the whole run, at 5 ms (``step_p99``, ``step_max``) and at 1 kHz (``step_p99_1khz``,
+``step_max_1khz``); SML update median <= 50 us.
 
 Run: ``bilateral bench tube`` or ``python benchmarks/bench_tube.py [--json PATH]``.
 """
@@ -68,12 +74,13 @@ class _CpuTimed:
         return u
 
 
-def paced_run(mode: str, overrides: tuple[str, ...] = ()) -> dict:
-    """One closed loop of ch3-sim1 at its period with ``mpc.rebuild = mode``: the step times and swaps."""
+def paced_run(mode: str, overrides: tuple[str, ...] = (), period: float | None = None) -> dict:
+    """One closed loop of ch3-sim1 with ``mpc.rebuild = mode``, paced at ``period`` [s] (default: the
+    scenario's ``Ts``): the step times and swaps."""
     sc = load_scenario("ch3-sim1", [f"mpc.rebuild={mode}", *overrides]).scenario
     ctrl, plant, n = timing_loop(sc)
     timed = _CpuTimed(ctrl)
-    with Pacer(LoopSettings(period=sc.mpc.Ts)) as pacer:
+    with Pacer(LoopSettings(period=sc.mpc.Ts if period is None else period)) as pacer:
         traj = run_closed_loop(plant, timed, n, pacer=pacer).trajectory()
     t_us, cpu_us = traj["step_time_us"], np.asarray(timed.cpu_us)
     swapped, req = traj["swapped"], traj["rebuild_requested"]
@@ -83,6 +90,7 @@ def paced_run(mode: str, overrides: tuple[str, ...] = ()) -> dict:
     ]
     return {
         "mode": mode,
+        "period_s": pacer.settings.period,
         "step_time_us": timing_summary(t_us),
         "swap_steps_us": timing_summary(t_us[swapped]),
         "other_steps_us": timing_summary(t_us[~swapped]),
@@ -152,6 +160,8 @@ def run(n_cvxpy: int = 40) -> dict:
     # the baseline first, then the worker modes (the worker thread starts inside a paced loop)
     modes = {m: paced_run(m) for m in ("sync", "async", "deterministic")}
     this, sync = modes["async"]["step_time_us"], modes["sync"]["step_time_us"]
+    at_1khz = {m: paced_run(m, period=1e-3) for m in ("sync", "async")}
+    fast, fast_sync = at_1khz["async"]["step_time_us"], at_1khz["sync"]["step_time_us"]
     baselines = {"sync": sync, "deterministic": modes["deterministic"]["step_time_us"], "cvxpy": cvx}
     return {
         "name": "tube",
@@ -167,6 +177,10 @@ def run(n_cvxpy: int = 40) -> dict:
         "paced_over_unpaced_plain_p99": modes["sync"]["other_steps_us"]["p99"] / unpaced["p99"],
         "ratio_max_sync_to_async": sync["max"] / this["max"],
         "modes": modes,
+        "step_time_us_1khz": fast,
+        "ratio_p99_sync_to_async_1khz": fast_sync["p99"] / fast["p99"],
+        "ratio_max_sync_to_async_1khz": fast_sync["max"] / fast["max"],
+        "modes_1khz": at_1khz,
         "sml_update_us": out["clip"],
         "sml_update_lp_us": out["lp"],
         "sml_speedup_exact_vs_lp": out["lp"]["median"] / out["clip"]["median"],
@@ -178,6 +192,8 @@ def run(n_cvxpy: int = 40) -> dict:
         "targets_met": {
             "step_p99": this["p99"] <= TARGET_P99_US,
             "step_max": this["max"] <= TARGET_MAX_US,
+            "step_p99_1khz": fast["p99"] <= TARGET_P99_US,
+            "step_max_1khz": fast["max"] <= TARGET_MAX_US,
             "sml_update_median": out["clip"]["median"] <= 50.0,
         },
     }
