@@ -24,7 +24,7 @@ from bilateral.runtime.link import (
     check_certificates,
 )
 from bilateral.runtime.probe import handshake_refusal
-from bilateral.runtime.wire import Kind, generate_secret
+from bilateral.runtime.wire import Kind, generate_secret, parse_header
 
 SECRET = "a secret of 32 bytes, for tests."
 
@@ -232,9 +232,11 @@ def test_a_backlog_costs_one_decode_and_its_overtaken_messages_cannot_be_replaye
         raw: list[bytes] = []
         pub = lead._pub
 
-        class Recording:
+        class Recording:  # the data messages sent (a HELLO may be sent between them: not kept)
             def put(self, data):
-                raw.append(bytes(data))
+                head = parse_header(bytes(data), session=f.endpoint.session, sender="leader")
+                if head.kind == Kind.STATE:
+                    raw.append(bytes(data))
                 pub.put(data)
 
             def undeclare(self):
@@ -244,7 +246,7 @@ def test_a_backlog_costs_one_decode_and_its_overtaken_messages_cannot_be_replaye
         for i in range(100):
             lead.send(i * 1e-3, {"x": np.array([float(i)])})
         pump(f, until=lambda: len(f._pending) >= 100, seconds=3.0)
-        assert len(f._pending) == 100
+        assert len(f._pending) == 100 and len(raw) == 100
         calls = []
         real = ep.decode_body
         monkeypatch.setattr(ep, "decode_body", lambda kind, body: calls.append(kind) or real(kind, body))
