@@ -266,7 +266,7 @@ class TubeBuilder:
         yield
         scaled = self._scaled(rows, cost)
         yield
-        problem = self._set_up(pid, box, theta_hat, rows, cost, scaled, dual_start)
+        problem = self.assemble(pid, box, theta_hat, rows, cost, dual_start, scaled)
         if prime is not None:
             yield
             problem.solve(*prime)
@@ -280,10 +280,12 @@ class TubeBuilder:
         rows: TubeRows,
         cost: TubeCost,
         dual_start: np.ndarray | None = None,
+        scaled: tuple[QPStructure, np.ndarray] | None = None,
     ) -> TubeProblem:
-        """Scale ``rows`` and ``cost`` and set up a solver for them, its first solve started from the
-        active set of ``dual_start`` (the multipliers of the problem in use: its rows have the same
-        shape, and a new set or estimate moves the solution a little).
+        """Scale ``rows`` and ``cost`` (unless ``scaled`` holds them so already) and set up a solver for
+        them, its first solve started from the active set of ``dual_start`` (the multipliers of the
+        problem in use: its rows have the same shape, and a new set or estimate moves the solution a
+        little).
 
         Parameters
         ----------
@@ -299,8 +301,15 @@ class TubeBuilder:
             The cost.
         dual_start : (n + m,) array, optional
             Multipliers of a solve of a problem with rows of the same shape.
+        scaled : (QPStructure, (m,) array), optional
+            :meth:`_scaled` of ``rows`` and ``cost``, made earlier (a build's segment of its own).
         """
-        return self._set_up(pid, box, theta_hat, rows, cost, self._scaled(rows, cost), dual_start)
+        structure, row_scale = self._scaled(rows, cost) if scaled is None else scaled
+        backend = self.backend()
+        backend.setup(structure, dual_start)
+        return TubeProblem(
+            pid, box, np.array(theta_hat, dtype=float), rows, cost, backend, self.D, self.cost_scale, row_scale
+        )
 
     def _scaled(self, rows: TubeRows, cost: TubeCost) -> tuple[QPStructure, np.ndarray]:
         """The QP in the scaled variables, every row to unit largest entry, and the rows' factors."""
@@ -310,20 +319,3 @@ class TubeBuilder:
         As = As * row_scale[:, None]
         Hs = (D[:, None] * cost.H * D[None, :]) * cs
         return QPStructure(0.5 * (Hs + Hs.T), As, rows.lb / D, rows.ub / D), row_scale
-
-    def _set_up(
-        self,
-        pid: int,
-        box: ParameterBox,
-        theta_hat: np.ndarray,
-        rows: TubeRows,
-        cost: TubeCost,
-        scaled: tuple[QPStructure, np.ndarray],
-        dual_start: np.ndarray | None,
-    ) -> TubeProblem:
-        structure, row_scale = scaled
-        backend = self.backend()
-        backend.setup(structure, dual_start)
-        return TubeProblem(
-            pid, box, np.array(theta_hat, dtype=float), rows, cost, backend, self.D, self.cost_scale, row_scale
-        )
